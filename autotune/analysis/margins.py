@@ -7,6 +7,14 @@ to machine precision (:mod:`autotune.analysis.expsum`), over the whole axis,
 not a plotting band. With dead time, phase crossovers are bracketed on a grid
 that resolves the delay's phase roll and refined with Brent's method; they are
 listed up to the frequency beyond which ``|L| < 1e-4`` for good (said in ``notes``).
+
+Open-loop poles on the imaginary axis (a factor ``s^2 + w0^2`` of D0): L does not exist
+at ``w0`` (``|L| -> inf``); the phase-crossover equation vanishes there and the phase
+jumps, but no finite gain puts a closed-loop pole there (``Q = D0 + k N0`` is ``N0 != 0``
+times k), so such roots are excluded from the crossovers (the Nyquist closure at
+infinity corresponds to ``k -> 0``) and said in ``notes``. Likewise zeros of N0 on the
+axis (L passes through 0: ``k -> inf``). With axis poles the set of gains ``k > 0`` for
+which ``k L`` is stable (:func:`stable_gain_ranges`) is said in ``notes`` too.
 """
 
 from __future__ import annotations
@@ -17,8 +25,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import brentq
 
-from autotune.analysis.expsum import LOG_W_MAX, positive_log_roots
+from autotune.analysis.expsum import LOG_W_MAX, merge, positive_log_roots
 from autotune.analysis.frequency import analysis_band, cross_parts, log_grid, ratio_stationary_points
+from autotune.analysis.stability import AXIS_TOL, axis_roots, closed_loop_stability, format_w, relative_abs_at_log
 from autotune.errors import AnalysisError
 from autotune.models.fractional_tf import FractionalTF
 from autotune.models.quasipolynomial import QuasiPolynomial
@@ -113,17 +122,47 @@ def gain_crossovers(n0: QuasiPolynomial, d0: QuasiPolynomial, notes: list[str] |
     return _representable(x, "gain crossover(s)", notes if notes is not None else [])
 
 
+def axis_singularities(n0: QuasiPolynomial, d0: QuasiPolynomial, notes: list[str] | None = None):
+    """``(poles_w, zeros_w)``: w > 0 where D0(jw) = 0 (|L| -> inf) or N0(jw) = 0 (L = 0), with notes."""
+    poles, zeros = axis_roots(d0), axis_roots(n0) if not n0.is_zero else np.empty(0)
+    if notes is not None:
+        if poles.size:
+            notes.append(f"open-loop pole(s) on the imaginary axis at w = {format_w(poles)} rad/s: "
+                         "excluded from the crossovers; |L| -> inf there")
+        if zeros.size:
+            notes.append(f"open-loop zero(s) on the imaginary axis at w = {format_w(zeros)} rad/s: "
+                         "L passes through 0 there (no finite gain puts a closed-loop pole there); not phase crossovers")
+    return poles, zeros
+
+
+def _off_axis_singularities(x: np.ndarray, n0: QuasiPolynomial, d0: QuasiPolynomial) -> np.ndarray:
+    """Mask of the log-frequencies ``x`` where neither N0 nor D0 vanishes on the axis (relative AXIS_TOL)."""
+    if x.size == 0:
+        return np.ones(0, bool)
+    ok = relative_abs_at_log(d0, x) > AXIS_TOL
+    if not n0.is_zero:
+        ok &= relative_abs_at_log(n0, x) > AXIS_TOL
+    return ok
+
+
 def phase_crossovers_delay_free(n0: QuasiPolynomial, d0: QuasiPolynomial, notes: list[str] | None = None) -> np.ndarray:
-    """All w > 0 where ``N0/D0`` is real and <= 0."""
+    """All w > 0 where ``N0/D0`` is real and <= 0 (not at poles or zeros of L on the axis)."""
     (a, pa), (b, pb) = cross_parts(n0, d0)
+    if not merge(b, pb)[0] and notes is not None:
+        notes.append("L(jw) is real at every frequency: the phase is 0 or -180 deg on whole bands, "
+                     "not at isolated crossovers; none is listed")
     x = positive_log_roots(b, pb)
+    x = x[_off_axis_singularities(x, n0, d0)]  # Im(N0 conj D0) = 0 where N0 or D0 is 0: not crossovers
     if x.size == 0:
         return np.exp(x)
     # the sign of Re(N0 conj D0) from its generalized polynomial, scaled (no overflow at 1e300)
     ca, ea = np.array(a), np.array(pa)
     nz = ca != 0
-    e = np.log(np.abs(ca[nz]))[:, None] + ea[nz][:, None] * x[None, :]
-    re = (np.sign(ca[nz])[:, None] * np.exp(e - e.max(axis=0))).sum(axis=0)
+    if nz.any():
+        e = np.log(np.abs(ca[nz]))[:, None] + ea[nz][:, None] * x[None, :]
+        re = (np.sign(ca[nz])[:, None] * np.exp(e - e.max(axis=0))).sum(axis=0)
+    else:  # Re(N0 conj D0) is identically 0 (L imaginary on the axis)
+        re = np.ones(x.size)
     neg = x[re <= 0]
     return _representable(neg, "phase crossover(s)", notes if notes is not None else [])
 
@@ -141,8 +180,16 @@ def _tail_frequency(n0: QuasiPolynomial, d0: QuasiPolynomial, gain: float) -> fl
     raise AnalysisError("could not bound the loop gain at high frequency")
 
 
-def phase_crossovers_delayed(loop: FractionalTF, n0, d0, delay_s: float, w_lo: float) -> tuple[np.ndarray, float, float]:
-    """Phase crossovers of a delayed loop up to a tail frequency; returns (w, w_stop, tail_gain)."""
+def phase_crossovers_delayed(loop: FractionalTF, n0, d0, delay_s: float, w_lo: float,
+                             poles_w=None) -> tuple[np.ndarray, float, float]:
+    """Phase crossovers of a delayed loop up to a tail frequency; returns (w, w_stop, tail_gain).
+
+    ``Im L`` changes sign through an axis pole of L (``poles_w``) without a zero: the grid
+    gets points a relative 1e-9 either side of each such pole, and the cell across it is skipped.
+    """
+    if poles_w is None:
+        poles_w = axis_roots(d0)
+    poles_w = np.asarray(poles_w, dtype=float)
     if not loop.is_strictly_proper:
         raise AnalysisError("a delayed loop must be strictly proper for its phase crossovers to be finite in number")
 
@@ -156,11 +203,16 @@ def phase_crossovers_delayed(loop: FractionalTF, n0, d0, delay_s: float, w_lo: f
         dw = (math.pi / 16) / delay_s
         n_lin = int(min((w_stop - w_start) / dw, 200_000))
         grid = np.unique(np.concatenate([log_grid(w_lo, w_stop, 80), np.linspace(w_start, w_stop, n_lin + 2)[1:]]))
+        grid = np.unique(np.concatenate([grid, poles_w * (1 - 1e-9), poles_w * (1 + 1e-9)]))
         grid = grid[grid > w_start]
-        im = np.imag(loop.freqresp(grid))
-        for i in np.nonzero(np.signbit(im[:-1]) != np.signbit(im[1:]))[0]:
+        with np.errstate(over="ignore", invalid="ignore"):
+            im = np.imag(loop.freqresp(grid))
+        across = np.zeros(grid.size - 1, bool)
+        for wp in poles_w:
+            across |= (grid[:-1] < wp) & (grid[1:] > wp)
+        for i in np.nonzero((np.signbit(im[:-1]) != np.signbit(im[1:])) & ~across)[0]:
             w = brentq(im_l, grid[i], grid[i + 1], xtol=1e-15, rtol=8.9e-16)
-            if np.real(loop.freqresp(w)) <= 0:
+            if np.real(loop.freqresp(w)) <= 0 and _off_axis_singularities(np.array([math.log(w)]), n0, d0)[0]:
                 roots.append(w)
         if roots or gain <= DELAY_TAIL_GAIN_MIN:
             return np.array(sorted(roots)), w_stop, gain
@@ -192,6 +244,8 @@ def _sensitivity_peak_delay_free(loop: FractionalTF, n0, d0) -> tuple[float, flo
             vals = np.abs(q.at_jw(w) / d0.at_jw(w))
         cands += [(float(v), float(x)) for v, x in zip(vals, w) if np.isfinite(v)]
     best = min(cands, default=(math.inf, None))
+    if best[1] is not None and 0 < best[1] < math.inf and relative_abs_at_log(q, math.log(best[1]))[0] <= AXIS_TOL:
+        best = (0.0, best[1])  # a closed-loop pole on the axis: |S| is infinite there, not 1e15
     return best
 
 
@@ -230,11 +284,13 @@ def margins(loop: FractionalTF, sensitivity: bool = True) -> Margins:
         return Margins(math.inf, math.inf, None, math.inf, None, 1.0, math.inf, math.inf, (), (), (), ())
     n0, d0, delay_s = loop.split_delay()
     notes: list[str] = []
+    poles_w, _ = axis_singularities(n0, d0, notes)
 
     wgc = gain_crossovers(n0, d0, notes)
+    tail = None
     if delay_s > 0:
         band_lo, _ = analysis_band(n0, d0, extra=wgc)
-        wpc, w_stop, tail = phase_crossovers_delayed(loop, n0, d0, delay_s, band_lo)
+        wpc, w_stop, tail = phase_crossovers_delayed(loop, n0, d0, delay_s, band_lo, poles_w)
         notes.append(f"dead time: phase crossovers listed up to {w_stop:.6g} rad/s; beyond it |L| < {tail:g}")
         method = "exact crossovers; delay phase crossovers bracketed on a grid and refined"
     else:
@@ -277,6 +333,9 @@ def margins(loop: FractionalTF, sensitivity: bool = True) -> Margins:
     else:
         smin, wms = _sensitivity_peak_delay_free(loop, n0, d0)
     ms = math.nan if math.isnan(smin) else (1.0 / smin if smin > 0 else math.inf)
+    if poles_w.size:  # what a GM means here: the gains k > 0 that keep k L stable
+        ranges = _stable_gain_ranges(loop, gm_all, tail)
+        notes.append("gains k > 0 with k L closed-loop stable: " + _format_ranges(ranges))
     gm_db = 20.0 * math.log10(gm) if gm not in (0.0, math.inf) else (math.inf if gm == math.inf else -math.inf)
     return Margins(
         gm_abs=gm, gm_db=gm_db, wpc_rad_s=w_pc, pm_deg=pm, wgc_rad_s=w_gc, ms=ms, wms_rad_s=wms,
@@ -285,3 +344,67 @@ def margins(loop: FractionalTF, sensitivity: bool = True) -> Margins:
         phase_crossovers_rad_s=tuple(float(w) for w in wpc), gm_abs_all=tuple(float(g) for g in gm_all),
         method=method, notes=tuple(notes),
     )
+
+
+def _gain_at_infinity(loop: FractionalTF) -> float | None:
+    """The gain ``k > 0`` at which ``D + k N`` loses its leading term (a biproper loop), else None."""
+    if loop.is_strictly_proper or loop.num.has_delay:
+        return None
+    lead_n = sum(t.coef for t in loop.num.terms if t.order == loop.num.degree)
+    lead_d = sum(t.coef for t in loop.den.terms if t.order == loop.den.degree)
+    k = -lead_d / lead_n
+    return k if k > 0 else None
+
+
+def _stable_gain_ranges(loop: FractionalTF, gm_all, tail_gain: float | None) -> list[tuple[float, float]]:
+    """Open intervals of ``k > 0`` with ``k L`` closed-loop stable, from the crossing gains.
+
+    A closed-loop pole of ``k L`` reaches the axis only at a listed crossing gain (a phase
+    crossover, w = 0 or, biproper, w = inf), so stability is constant between two of them and
+    one exact test per interval decides it. With dead time the search stops at
+    ``k = 1 / tail_gain`` (crossovers are listed only while ``|L| >= tail_gain``).
+    """
+    ks = sorted({float(g) for g in gm_all if 0 < g < math.inf})
+    k_inf = _gain_at_infinity(loop)
+    if k_inf is not None:
+        ks = sorted(set(ks) | {k_inf})
+    k_top = math.inf if tail_gain is None else 1.0 / tail_gain
+    ks = [k for k in ks if k < k_top]
+    edges = [0.0] + ks + [k_top]
+    out: list[tuple[float, float]] = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        if lo == 0.0:
+            k = hi / 10 if math.isfinite(hi) else 1.0
+        elif math.isfinite(hi):
+            k = math.sqrt(lo * hi)
+        else:
+            k = lo * 10
+        if closed_loop_stability(FractionalTF(loop.num.scale(k), loop.den)).stable:
+            out.append((lo, hi))
+    return out
+
+
+def _format_ranges(ranges: list[tuple[float, float]]) -> str:
+    if not ranges:
+        return "none (unstable for every gain)"
+    if ranges == [(0.0, math.inf)]:
+        return "every k > 0 (GM = inf)"
+    return ", ".join(f"({lo:.6g}, {hi:.6g})" for lo, hi in ranges)
+
+
+def stable_gain_ranges(loop: FractionalTF) -> list[tuple[float, float]]:
+    """The gains ``k > 0`` for which ``k L`` is closed-loop stable, as open intervals ``(lo, hi)``.
+
+    This is what a gain margin means; on a loop stable at k = 1 the interval holding 1 is
+    ``(10^(gm_decrease_db/20), 10^(gm_increase_db/20))``. With dead time the intervals stop at
+    the largest gain the phase-crossover search covers (an upper end there is a search limit).
+
+    >>> from autotune.models import FractionalTF
+    >>> stable_gain_ranges(FractionalTF.parse("1/((s+1)^3)"))
+    [(0.0, 8.000000000000002)]
+    """
+    m = margins(loop, sensitivity=False)
+    tail = None
+    if loop.num.has_delay:
+        tail = next((float(n.split("|L| < ")[1]) for n in m.notes if "|L| < " in n), DELAY_TAIL_GAIN_MIN)
+    return _stable_gain_ranges(loop, m.gm_abs_all, tail)

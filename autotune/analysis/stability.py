@@ -49,6 +49,67 @@ class StabilityVerdict:
                 "method": self.method, "notes": list(self.notes)}
 
 
+def axis_roots(q: QuasiPolynomial, tol: float = AXIS_TOL) -> np.ndarray:
+    """Every ``w > 0`` (floats, sorted) with ``Q(jw) = 0`` for a delay-free Q, any multiplicity.
+
+    Candidates are the positive roots of ``Re Q(jw)``, of ``Im Q(jw)`` and of ``d/dlog w |Q(jw)|^2``
+    (odd multiplicity at a root of Q of any multiplicity); a candidate counts when
+    ``|Q(jw)|`` is below ``tol`` times the sum of its term magnitudes (a factor
+    ``s^2 + w0^2`` multiplied out in floating point is off the axis by rounding only).
+    Bounded work: three root isolations, skipped when Descartes' rule excludes a root.
+    """
+    from autotune.analysis.expsum import LOG_W_MAX, merge, sign_changes
+    from autotune.analysis.frequency import abs2_parts
+
+    if q.is_zero:
+        raise ModelError("axis_roots: the quasi-polynomial is identically zero")
+    if q.has_delay:
+        raise AnalysisError("axis_roots needs a delay-free quasi-polynomial")
+    (ac, ap), (bc, bp) = q.jw_parts()
+    parts = [merge(ac, ap), merge(bc, bp)]
+    # a root on the axis needs Re Q = Im Q = 0: each part is identically 0 or changes sign
+    if any(len(c) and sign_changes(c) == 0 for c, _ in parts):
+        return np.empty(0)
+    c2, p2 = abs2_parts(q)
+    parts.append(merge([c * p for c, p in zip(c2, p2)], p2))
+    x = np.unique(np.concatenate([positive_log_roots(c, p) for c, p in parts if len(c)] + [np.empty(0)]))
+    x = x[np.abs(x) < LOG_W_MAX]
+    if x.size == 0:
+        return x
+    rel = relative_abs_at_log(q, x)
+    hit = rel <= tol
+    if not hit.any():
+        return np.empty(0)
+    # a multiple root leaves a band of candidates (|Q| ~ |w - w0|^m): one per cluster, the smallest |Q|
+    # (consecutive candidates are one root when |Q| stays below tol between them too)
+    xs, rs = x[hit], rel[hit]
+    gap_low = relative_abs_at_log(q, 0.5 * (xs[1:] + xs[:-1])) <= tol if xs.size > 1 else np.empty(0, bool)
+    out, start = [], 0
+    for i in range(1, xs.size + 1):
+        if i == xs.size or not gap_low[i - 1]:
+            j = start + int(np.argmin(rs[start:i]))
+            out.append(xs[j])
+            start = i
+    return np.exp(np.array(out))
+
+
+def relative_abs_at_log(q: QuasiPolynomial, x) -> np.ndarray:
+    """``|Q(j e^x)|`` over the sum of its term magnitudes (delay-free Q), scaled: no overflow."""
+    x = np.atleast_1d(np.asarray(x, dtype=float))
+    coef = np.array([t.coef for t in q.terms])
+    orders = np.array([t.order for t in q.terms])
+    e = np.log(np.abs(coef))[:, None] + orders[:, None] * x[None, :]
+    m = e.max(axis=0)
+    total = np.exp(e - m).sum(axis=0)
+    val = np.abs((np.sign(coef)[:, None] * np.exp(e - m) * np.exp(1j * orders * np.pi / 2)[:, None]).sum(axis=0))
+    return val / total
+
+
+def format_w(w) -> str:
+    """``"2"`` or ``"1, 3"``: frequencies for a note, 6 significant digits."""
+    return ", ".join(f"{float(v):.6g}" for v in w)
+
+
 def _wrap(a):
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
