@@ -6,12 +6,23 @@ term), so roots at 1e-300 or 1e3000 rad/s are found as well (``positive_log_root
 
 1. Descartes' rule of signs (valid for real exponents) bounds the number of roots.
 2. A term-dominance bound encloses every root in ``[x_lo, x_hi]``.
-3. Cells of that interval are *proved* root-free or single-root with Taylor bounds
-   (every term grows with x, so derivative bounds come from the right end), split
+3. Cells of that interval are *proved* root-free or single-root with Taylor bounds on
+   ``e^(-p* x) h`` (same roots), ``p*`` the exponent of the cell's largest term, split
    until each is one or the other; their roots are refined with Brent's method.
+   Re-centring at the dominant term is what keeps near-coincident exponents cheap:
+   ``c1 w^1 + c2 w^0.9999999`` is ``w (c1 + c2 e^(-1e-7 x))``, a factor that varies on
+   the scale ``1/1e-7`` in x, so cells that far apart are certified whole (exactly: no
+   exponent is merged or rounded).
 4. Should a cell resist (a double root, a tight cluster), the exact derivative
    recursion takes over: ``d/dx [e^(-p0 x) h]`` has one term fewer, and between two of
    its roots ``e^(-p0 x) h`` is monotone.
+
+Bounded work: the number of terms, the cells per round (memory), the cells over all
+rounds and the recursion's function evaluations are capped, each checked *before* the
+work; past the caps the answer is an :class:`~autotune.errors.AnalysisError`, never a
+hang. Where the terms cancel to rounding level over a whole band (an ill-conditioned,
+multiplied-out high-degree polynomial), the roots there are not determined by the
+coefficients in double precision: that is an AnalysisError too, not a guess.
 """
 
 from __future__ import annotations
@@ -21,8 +32,22 @@ import math
 import numpy as np
 from scipy.optimize import brentq
 
+from autotune.errors import AnalysisError
+
 #: log of the largest and smallest w that positive_roots returns as a float
 LOG_W_MAX = math.log(1e300)
+
+#: Work limits, each checked before the work it bounds.
+MAX_TERMS = 5000  # terms of one generalized polynomial, after merging equal powers
+MAX_ROUND_ELEMENTS = 2_000_000  # terms x cells evaluated in one grid round (about 16 MB per array)
+MAX_CELLS = 1_000_000  # cells examined over all grid rounds
+MAX_ROUNDS = 60  # halvings of the initial cells
+MAX_RECURSION_EVALS = 20_000_000  # term evaluations in the derivative recursion (about 20 s)
+
+#: |h| below this many units of rounding (times the term magnitudes) is indistinguishable from 0.
+_NOISE_ULPS = 8.0
+#: A band of x at least this wide where h is rounding noise: its roots are undetermined (error).
+NOISE_SPAN = 1e-3
 
 
 def merge(coefs, powers) -> tuple[list[float], list[float]]:
@@ -42,11 +67,17 @@ def sign_changes(coefs: list[float]) -> int:
 
 
 def _scaled(coefs, log_abs, q, x: float) -> float:
-    """``h(x) e^(-M)`` with M the largest log-term: same sign and roots, never overflows."""
+    """``h(x) e^(-M)`` with M the largest log-term: same sign and roots, never overflows.
+
+    Exponent differences are formed before multiplying by x, so at ``|x| ~ 1e12`` the
+    ratio of two terms with powers 1e-12 apart is still accurate.
+    """
     exps = [la + qk * x for la, qk in zip(log_abs, q)]
-    m = max(exps)
+    k = max(range(len(exps)), key=exps.__getitem__)
+    lk, qk_ = log_abs[k], q[k]
     exp = math.exp
-    return sum([exp(e - m) if c > 0 else -exp(e - m) for c, e in zip(coefs, exps)])
+    return sum([exp((la - lk) + (qj - qk_) * x) if c > 0 else -exp((la - lk) + (qj - qk_) * x)
+                for c, la, qj in zip(coefs, log_abs, q)])
 
 
 def log_root_bounds(coefs: list[float], powers: list[float]) -> tuple[float, float]:
@@ -63,9 +94,23 @@ def log_root_bounds(coefs: list[float], powers: list[float]) -> tuple[float, flo
     return lo, hi
 
 
-def positive_log_roots(coefs, powers) -> np.ndarray:
-    """``log w`` of every root ``w > 0`` of ``sum c_k w**p_k``, sorted, to machine precision."""
+def _checked(coefs, powers) -> tuple[list[float], list[float]]:
     c, p = merge(coefs, powers)
+    if not all(math.isfinite(v) for v in c + p):
+        raise AnalysisError("root isolation: a coefficient or power of the generalized polynomial is not finite")
+    if len(c) > MAX_TERMS:
+        raise AnalysisError(f"root isolation: the generalized polynomial has {len(c)} distinct powers; "
+                            f"the limit is {MAX_TERMS}")
+    return c, p
+
+
+def positive_log_roots(coefs, powers) -> np.ndarray:
+    """``log w`` of every root ``w > 0`` of ``sum c_k w**p_k``, sorted, to machine precision.
+
+    Raises :class:`~autotune.errors.AnalysisError` when the roots cannot be isolated within
+    the work limits or are not determined in double precision (terms cancelling to rounding).
+    """
+    c, p = _checked(coefs, powers)
     if len(c) < 2 or sign_changes(c) == 0:
         return np.empty(0)
     if len(c) == 2:
@@ -86,46 +131,80 @@ def positive_roots(coefs, powers) -> np.ndarray:
     return np.exp(x[np.abs(x) < LOG_W_MAX])
 
 
-def _certified_grid_roots(c: list[float], p: list[float], per_decade: int = 8, rounds: int = 40):
+def _brent(f, a: float, b: float, xtol: float) -> float:
+    try:
+        return brentq(f, a, b, xtol=xtol, rtol=8.9e-16, maxiter=200)
+    except (RuntimeError, ValueError) as exc:  # no convergence in 200 steps, or a NaN from garbage input
+        raise AnalysisError(f"root isolation: Brent's method failed on [{a:.6g}, {b:.6g}] in log w ({exc})") from None
+
+
+def _certified_grid_roots(c: list[float], p: list[float], per_decade: int = 8, rounds: int = MAX_ROUNDS):
     """Roots on cells of x, each cell *proved* to hold no root or exactly one.
 
-    With ``q_k = p_k - p_0 >= 0`` every term of h grows with x, so on a cell the magnitude
-    of each derivative is bounded by its terms' absolute values at the right end. With
-    r the half-width and m the midpoint (Taylor with remainder):
-    - no root if ``|h(m)| - r |h'(m)| - r^2/2 max|h2| > 0``;
-    - at most one root (h monotone) if ``|h'(m)| - r |h2(m)| - r^2/2 max|h3| > 0``,
-      and then exactly one when the end values differ in sign
-    (h2, h3: second and third derivatives). Other cells are split; ``None`` when some
-    still fail after ``rounds`` splits, and the caller falls back to the recursion.
+    On a cell with half-width r and midpoint m, let ``g(x) = e^(-q* x) h(x)`` with ``q*``
+    the exponent of the largest term at m: same roots, and ``d_k = q_k - q*`` of either
+    sign, so each term's magnitude on the cell is largest at one end (``|term(m)| e^(|d_k| r)``),
+    which bounds every derivative. Taylor with remainder, with a rounding allowance:
+    - no root if ``|g(m)| - r |g'(m)| - r^2/2 max|g''| > noise``;
+    - at most one root (g monotone) if ``|g'(m)| - r |g''(m)| - r^2/2 max|g'''| > noise'``,
+      and then exactly one when the end values differ in sign.
+    Other cells are split. ``None`` (the caller falls back to the recursion) when some
+    cells still fail after ``rounds`` halvings or a round would exceed the cell limits;
+    an AnalysisError when the failing cells are rounding noise over a band of x wider
+    than :data:`NOISE_SPAN` (the roots there are not determined by the coefficients).
     """
     x_lo, x_hi = log_root_bounds(c, p)
     q = np.array(p) - p[0]
     ca = np.array(c)
     log_abs = np.log(np.abs(ca))
     sgn = np.sign(ca)
-    q2, q3 = q * q, q * q * q
-    n_cells = int(min(max(per_decade * (x_hi - x_lo) / math.log(10), 8), 4000))
+    n_terms = len(c)
+    eps = np.finfo(float).eps
+    n_cells = int(min(max(per_decade * (x_hi - x_lo) / math.log(10), 8), 4000, max(MAX_ROUND_ELEMENTS // n_terms, 1)))
     x = np.linspace(x_lo - 0.5, x_hi + 0.5, n_cells + 1)
     left, right = x[:-1], x[1:]
     brackets = []
+    examined = 0
+    noise_cells = (np.empty(0), np.empty(0))
     for _ in range(rounds):
+        k = left.size
+        if k * n_terms > MAX_ROUND_ELEMENTS or examined + k > MAX_CELLS:  # checked before allocating
+            break
+        examined += k
         mid = 0.5 * (left + right)
         r = 0.5 * (right - left)
-        s_cell = (log_abs[:, None] + q[:, None] * right[None, :]).max(axis=0)
-        tr_abs = np.exp(q[:, None] * right[None, :] + (log_abs[:, None] - s_cell))
-        tm = sgn[:, None] * np.exp(q[:, None] * mid[None, :] + (log_abs[:, None] - s_cell))
-        h0, h1, h2 = tm.sum(axis=0), q @ tm, q2 @ tm
-        m2, m3 = q2 @ tr_abs, q3 @ tr_abs
-        free = np.abs(h0) - r * np.abs(h1) - 0.5 * r * r * m2 > 0
-        mono = np.abs(h1) - r * np.abs(h2) - 0.5 * r * r * m3 > 0
+        e_mid = log_abs[:, None] + q[:, None] * mid[None, :]
+        star = np.argmax(e_mid, axis=0)
+        d = q[:, None] - q[star][None, :]
+        # log|term| at m relative to the largest term (differences first: accurate at |x| ~ 1e12)
+        g_mid = (log_abs[:, None] - log_abs[star][None, :]) + d * mid[None, :]
+        del e_mid
+        g_end = g_mid + np.abs(d) * r[None, :]  # the largest value of each log|term| on the cell
+        s_cell = g_end.max(axis=0)
+        tm = sgn[:, None] * np.exp(g_mid - s_cell[None, :])
+        tr_abs = np.exp(g_end - s_cell[None, :])
+        del g_mid, g_end
+        h0, h1, h2 = tm.sum(axis=0), (d * tm).sum(axis=0), (d * d * tm).sum(axis=0)
+        abs_d = np.abs(d)
+        m2, m3 = (d * d * tr_abs).sum(axis=0), (abs_d * d * d * tr_abs).sum(axis=0)
+        noise0 = _NOISE_ULPS * n_terms * eps * np.abs(tm).sum(axis=0)
+        noise1 = _NOISE_ULPS * n_terms * eps * (abs_d * np.abs(tm)).sum(axis=0)
+        del d, tm, tr_abs, abs_d
+        free = np.abs(h0) - r * np.abs(h1) - 0.5 * r * r * m2 > noise0
+        mono = np.abs(h1) - r * np.abs(h2) - 0.5 * r * r * m3 > noise1
         keep = mono & ~free
         brackets.extend(zip(left[keep], right[keep]))
         todo = ~(free | mono)
         if not todo.any():
             break
+        noisy = todo & (np.abs(h0) <= noise0)
+        noise_cells = (left[noisy], right[noisy])
         m = mid[todo]
         left, right = np.concatenate([left[todo], m]), np.concatenate([m, right[todo]])
     else:
+        todo = np.ones(1, bool)
+    if todo.any():
+        _raise_if_noise_band(*noise_cells)
         return None
     qs, las = list(q), list(log_abs)
     out = []
@@ -134,35 +213,82 @@ def _certified_grid_roots(c: list[float], p: list[float], per_decade: int = 8, r
         if fa == 0.0 or fb == 0.0:
             out.append(a if fa == 0.0 else b)
         elif (fa < 0) != (fb < 0):
-            out.append(brentq(lambda t: _scaled(c, las, qs, t), a, b, xtol=1e-15, rtol=8.9e-16, maxiter=200))
+            out.append(_brent(lambda t: _scaled(c, las, qs, t), a, b, 1e-15))
     return sorted(set(out))
 
 
+def _raise_if_noise_band(left: np.ndarray, right: np.ndarray) -> None:
+    """AnalysisError if the unresolved cells where h is rounding noise span a band wider than NOISE_SPAN."""
+    if left.size == 0:
+        return
+    order = np.argsort(left)
+    lo, hi = left[order], right[order]
+    start, reach = lo[0], hi[0]
+    for a, b in zip(lo[1:], hi[1:]):
+        if a > reach:  # a gap: a new band
+            if reach - start >= NOISE_SPAN:
+                break
+            start = a
+        reach = max(reach, b)
+    if reach - start >= NOISE_SPAN:
+        raise AnalysisError(
+            f"root isolation: the terms cancel to rounding level for w in [{math.exp(start):.6g}, "
+            f"{math.exp(reach):.6g}] rad/s, so the roots there are not determined in double precision "
+            "(ill-conditioned coefficients, e.g. a high-degree polynomial multiplied out)")
+
+
 def _log_roots(c: list[float], p: list[float], xtol: float = 1e-15) -> list[float]:
-    """Roots (in x) by derivative recursion. Critical points (inner levels) need only a
-    loose tolerance: an error dx there changes the extremum's value by O(dx^2)."""
-    q = [pk - p[0] for pk in p]
-    if len(c) == 2:
-        r = -c[0] / c[1]
-        return [math.log(r) / q[1]] if r > 0 else []
-    crit = _log_roots_any([ck * qk for ck, qk in zip(c[1:], q[1:])], q[1:])
-    lo, hi = log_root_bounds(c, p)
-    xs = [lo - 1.0] + [x for x in crit if lo < x < hi] + [hi + 1.0]
-    log_abs = [math.log(abs(ck)) for ck in c]
-    vals = [_scaled(c, log_abs, q, x) for x in xs]
+    """Roots (in x) by the derivative recursion, iteratively (depth = number of terms).
+
+    Level ``i + 1`` is ``d/dx [e^(-p0 x) h_i]`` (one term fewer); the roots of level i+1
+    split the bounding interval of level i into pieces where ``h_i`` is monotone. Critical
+    points (inner levels) need only a loose tolerance: an error dx there changes the
+    extremum's value by O(dx^2). Work: at most MAX_RECURSION_EVALS term evaluations,
+    checked before each root search (AnalysisError past it).
+    """
+    levels = [(list(c), list(p))]
+    while True:  # bounded: each level has one term fewer
+        ci, pi = levels[-1]
+        if len(ci) <= 2 or sign_changes(ci) == 0:
+            break
+        qi = [pk - pi[0] for pk in pi]
+        levels.append(merge([ck * qk for ck, qk in zip(ci[1:], qi[1:])], qi[1:]))
+    budget = MAX_RECURSION_EVALS
     roots: list[float] = []
-    for (xa, fa), (xb, fb) in zip(zip(xs, vals), zip(xs[1:], vals[1:])):
-        if fa == 0.0:
-            roots.append(xa)
-        elif fa * fb < 0:
-            roots.append(brentq(lambda x: _scaled(c, log_abs, q, x), xa, xb, xtol=xtol, rtol=8.9e-16, maxiter=200))
-    if vals[-1] == 0.0:
-        roots.append(xs[-1])
-    return sorted(set(roots))
+    for depth in range(len(levels) - 1, -1, -1):
+        ci, pi = levels[depth]
+        tol = xtol if depth == 0 else 1e-10
+        if len(ci) < 2 or sign_changes(ci) == 0:
+            roots = []
+            continue
+        q = [pk - pi[0] for pk in pi]
+        if len(ci) == 2:
+            r = -ci[0] / ci[1]
+            roots = [math.log(r) / q[1]] if r > 0 else []
+            continue
+        lo, hi = log_root_bounds(ci, pi)
+        xs = [lo - 1.0] + [x for x in roots if lo < x < hi] + [hi + 1.0]
+        log_abs = [math.log(abs(ck)) for ck in ci]
+        n = len(ci)
+        budget -= n * len(xs)
+        if budget < 0:
+            raise _over_budget(len(c))
+        vals = [_scaled(ci, log_abs, q, x) for x in xs]
+        found: list[float] = []
+        for (xa, fa), (xb, fb) in zip(zip(xs, vals), zip(xs[1:], vals[1:])):
+            if fa == 0.0:
+                found.append(xa)
+            elif fa * fb < 0:
+                budget -= 202 * n  # Brent's method: at most 200 iterations
+                if budget < 0:
+                    raise _over_budget(len(c))
+                found.append(_brent(lambda x: _scaled(ci, log_abs, q, x), xa, xb, tol))
+        if vals[-1] == 0.0:
+            found.append(xs[-1])
+        roots = sorted(set(found))
+    return roots
 
 
-def _log_roots_any(c: list[float], p: list[float]) -> list[float]:
-    c, p = merge(c, p)
-    if len(c) < 2 or sign_changes(c) == 0:
-        return []
-    return _log_roots(c, p, xtol=1e-10)
+def _over_budget(n_terms: int) -> AnalysisError:
+    return AnalysisError(f"root isolation: the derivative recursion on {n_terms} terms needs more than "
+                         f"{MAX_RECURSION_EVALS} term evaluations, the limit")
