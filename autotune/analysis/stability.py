@@ -193,6 +193,26 @@ def arg_increment(q: QuasiPolynomial, w_from: float = 0.0, w_to: float = math.in
     return float(np.sum(_wrap(np.diff(chain)))), on_axis
 
 
+def indented_arg_increment(q: QuasiPolynomial, w_axis) -> float:
+    """``Delta arg Q(jw)`` over ``0+ -> inf`` for a delay-free Q with zeros ``j w_axis`` on the axis.
+
+    The contour passes each such zero on a small semicircle into Re s > 0 (radius 1e-4 w,
+    64 steps, far more than the turn of ``m pi`` a zero of multiplicity m gives), so the
+    count that follows is of the zeros strictly inside Re s > 0.
+    """
+    total, w_prev = 0.0, 0.0
+    theta = np.linspace(-np.pi / 2, np.pi / 2, 65)
+    for w in sorted(float(v) for v in w_axis):
+        r = 1e-4 * w
+        if w - r <= w_prev:
+            raise AnalysisError(f"zeros of the characteristic function on the axis at w = {w_prev:.6g} and {w:.6g} rad/s "
+                                "are too close to indent around")
+        total += arg_increment(q, w_prev, w - r)[0]
+        total += float(np.sum(_wrap(np.diff(np.angle(q(1j * w + r * np.exp(1j * theta)))))))
+        w_prev = w + r
+    return total + arg_increment(q, w_prev, math.inf)[0]
+
+
 def _delayed_arg_increment(n: QuasiPolynomial, d: QuasiPolynomial) -> tuple[float, bool]:
     """``Delta arg Q(jw)`` over ``(0, inf)`` for ``Q = D + N`` with dead time in N."""
     q = d + n
@@ -279,11 +299,22 @@ def closed_loop_stability(loop: FractionalTF) -> StabilityVerdict:
         notes.append("1 + L loses its leading term (infinite-root boundary): a closed-loop pole at infinity")
     a_lo, _ = _low_term(q)
     a_hi, _ = _high_term(q)
+    poles_w = axis_roots(loop.den)  # poles of L on the axis: Q = D + N is counted, not L
+    if poles_w.size:
+        notes.append(f"open-loop pole(s) on the imaginary axis at w = {format_w(poles_w)} rad/s: "
+                     "1 + L is counted through Q = D + N, which has no zero there unless N vanishes too; "
+                     "|L| -> inf there")
     if q.has_delay:
         delta, on_axis = _delayed_arg_increment(loop.num, loop.den)
         method = "argument principle, adaptive grid (dead time)"
     else:
-        delta, on_axis = arg_increment(q)
+        q_axis = axis_roots(q)
+        if q_axis.size:  # closed-loop poles on the axis: indent around them, count the others
+            delta, on_axis = indented_arg_increment(q, q_axis), True
+            notes.append(f"closed-loop pole(s) on the imaginary axis at w = {format_w(q_axis)} rad/s "
+                         "(marginal; not counted in rhp_poles)")
+        else:
+            delta, on_axis = arg_increment(q)
         method = "argument principle, exact axis crossings"
     z = (-2.0 * delta + (a_hi - a_lo) * math.pi) / (2 * math.pi)
     if abs(z - round(z)) > 0.05:
