@@ -40,14 +40,19 @@ class Evaluation:
     g: tuple[float, ...]
     fidelity: str
     notes: tuple[str, ...] = field(default=())
+    #: why the design is not feasible (empty when it is): instability, a non-finite objective, a NaN
+    #: metric, a violated constraint
+    reasons: tuple[str, ...] = field(default=())
 
     @property
     def max_violation(self) -> float:
-        return max((max(v, 0.0) for v in self.g), default=0.0)
+        """The largest constraint violation (``inf`` for a NaN constraint value)."""
+        return max((math.inf if v != v else max(v, 0.0) for v in self.g), default=0.0)
 
     @property
     def feasible(self) -> bool:
-        return self.stable and self.max_violation <= 1e-9
+        """Stable, every constraint met, the objective a finite number (never NaN or +-inf)."""
+        return self.stable and math.isfinite(self.objective) and self.max_violation <= 1e-9
 
 
 def _gm_both_ways(m: Margins) -> float:
@@ -109,7 +114,8 @@ def evaluate(problem: Problem, c: FOPID, fidelity: str = "certify") -> Evaluatio
     notes: list[str] = []
     if not v.stable:
         g = tuple(math.inf for _ in problem.constraints)
-        return Evaluation(c, False, v.rhp_poles, None, values, math.inf, g, fidelity, ("closed loop unstable",))
+        why = f"closed loop unstable ({v.rhp_poles} closed-loop pole(s) in the right half-plane)"
+        return Evaluation(c, False, v.rhp_poles, None, values, math.inf, g, fidelity, ("closed loop unstable",), (why,))
     parts = problem.objective_parts()
     names = [m for m, _ in parts] + [k.metric for k in problem.constraints]
     m = margins(L, sensitivity=fidelity == "certify" or "ms" in names)
@@ -120,9 +126,34 @@ def evaluate(problem: Problem, c: FOPID, fidelity: str = "certify") -> Evaluatio
         except (AnalysisError, AutotuneError) as exc:
             values[name] = math.nan
             notes.append(f"{name}: {exc}")
-    obj = sum(w * values.get(m, math.nan) for m, w in parts) if parts else 0.0
+    obj = _weighted_sum(parts, values)
     g = tuple(k.violation(values[k.metric]) for k in problem.constraints)
-    return Evaluation(c, True, 0, m, values, obj, g, fidelity, tuple(notes))
+    return Evaluation(c, True, 0, m, values, obj, g, fidelity, tuple(notes), _reasons(problem, values, obj, g))
+
+
+def _weighted_sum(parts, values) -> float:
+    """sum w_i value_i; NaN if any term is NaN or the terms are inf - inf (never an arbitrary stand-in)."""
+    if not parts:
+        return 0.0
+    terms = [w * values.get(m, math.nan) for m, w in parts if w != 0]  # 0 * inf counts as 0
+    if any(t != t for t in terms) or (math.inf in terms and -math.inf in terms):
+        return math.nan
+    return float(sum(terms))
+
+
+def _reasons(problem: Problem, values: dict, obj: float, g) -> tuple[str, ...]:
+    """Why a stable design is not feasible, in the problem's terms."""
+    out = []
+    if not math.isfinite(obj):
+        what = ", ".join(f"{m} = {values.get(m, math.nan):g}" for m, _ in problem.objective_parts())
+        out.append(f"objective is {obj:g} ({what}): a design needs a finite objective")
+    for name, v in values.items():
+        if v != v:
+            out.append(f"{name} is NaN (not computable for this design)")
+    for k, gi in zip(problem.constraints, g):
+        if not gi <= 1e-9:
+            out.append(f"{k} violated (value {values.get(k.metric, math.nan):g})")
+    return tuple(out)
 
 
 __all__ = ["Evaluation", "evaluate", "metric_value", "LOOP_METRICS"]

@@ -23,8 +23,28 @@ RESPONSE_METRICS = (
 )
 METRICS = LOOP_METRICS + RESPONSE_METRICS
 OPS = (">=", "<=")
-FAMILIES = ("fopi", "pi", "fopid")
-PARAMETERS = {"fopi": ("kp", "ki", "lam"), "pi": ("kp", "ki"), "fopid": ("kp", "ki", "lam", "kd", "mu")}
+#: The controller families that can be tuned. Derivative action ("fopid": Kp + Ki/s^lam + Kd s^mu) is
+#: not supported yet: the margin, SBL and casadi/cvxpy formulations are PI-only, so it is refused up front.
+FAMILIES = ("fopi", "pi")
+PARAMETERS = {"fopi": ("kp", "ki", "lam"), "pi": ("kp", "ki")}
+#: Metrics that are costs >= 0 and grow without bound towards the stability boundary (errors, effort, Ms)
+#: or as the gains vanish (times): maximising one (a negative weight) is unbounded, so it is refused.
+#: A negative weight is allowed on the margins (maximise GM, PM or the delay margin): bounded, or +inf
+#: where a crossover disappears, which the tuner reports as "unbounded".
+COST_METRICS = ("ms",) + RESPONSE_METRICS
+
+
+def objective_term_error(metric: str, weight: float) -> str | None:
+    """Why ``weight * metric`` cannot be an objective term, or None."""
+    if metric not in METRICS:
+        return f"unknown metric {metric!r}; known: {', '.join(METRICS)}"
+    if isinstance(weight, bool) or not isinstance(weight, (int, float)) or not math.isfinite(weight):
+        return f"weight must be a finite number, got {weight!r}"
+    if weight < 0 and metric in COST_METRICS:
+        return (f"weight {weight:g} < 0 maximises {metric}, a cost >= 0 without a finite maximum (it grows "
+                f"without bound towards the stability boundary or as the gains vanish): unbounded; use a positive "
+                f"weight (negative weights are for gm_db, pm_deg, delay_margin_s)")
+    return None
 
 
 @dataclass(frozen=True)
@@ -64,7 +84,8 @@ class DesignSpace:
 
     def __post_init__(self):
         if self.family not in FAMILIES:
-            raise ModelError(f"family must be one of {FAMILIES}, got {self.family!r}")
+            raise ModelError(f"family must be one of {', '.join(FAMILIES)} (derivative action is not supported "
+                             f"yet), got {self.family!r}")
         names = [b[0] for b in self.bounds]
         if tuple(names) != PARAMETERS[self.family]:
             raise ModelError(f"family {self.family!r} tunes {PARAMETERS[self.family]}, got bounds for {tuple(names)}")
@@ -106,6 +127,12 @@ class Problem:
     objective_terms: tuple[tuple[str, float], ...] = ()
     #: horizon of the time-domain metrics (IAE, peak |u|, ...); ISE is always over 0..inf (Parseval)
     horizon_s: float = 20.0
+
+    def __post_init__(self):
+        for metric, weight in self.objective_terms:
+            reason = objective_term_error(metric, weight)
+            if reason:
+                raise ModelError(f"objective term {metric!r}: {reason}")
 
     def objective_parts(self) -> tuple[tuple[str, float], ...]:
         if self.objective_terms:

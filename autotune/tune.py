@@ -17,14 +17,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from autotune.analysis.sbl import boundary_curves, boundary_distance, Tester
+from autotune.errors import AnalysisError, ModelError
 from autotune.evaluation import Evaluation, evaluate
 from autotune.models.controllers import FOPID
 from autotune.problem import DesignSpace, Problem
-from autotune.solvers import Options, PlainProblem, Status, get_solver
+from autotune.solvers import Options, PlainProblem, SolverResult, Status, get_solver
 from autotune.solvers.multistart import starting_points
 
-UNSTABLE_OBJECTIVE = 1e3
 BACKOFF = 1e-4
+#: raster of the SBL check that backs a "no stabilising design in the box" verdict
+SBL_RESOLUTION = 150
 
 
 def with_family(problem: Problem, family: str | None) -> Problem:
@@ -50,34 +52,81 @@ def stability_distance(problem: Problem, c: FOPID, stable: bool) -> float:
     return d if stable else -d
 
 
+@dataclass
+class SearchStats:
+    """What the search saw, for the tuner's verdicts (filled by the compiled problem's evaluations)."""
+
+    evaluations: int = 0
+    stable: int = 0
+    #: (controller, message) of evaluations whose analysis raised an AnalysisError (infeasible there)
+    errors: list = field(default_factory=list)
+    #: controllers meeting every constraint with objective -inf (the problem is unbounded)
+    unbounded: list = field(default_factory=list)
+    #: (f, u) of the best search point meeting every constraint with a finite objective
+    best: tuple | None = None
+
+
 def compile_problem(problem: Problem) -> PlainProblem:
-    """The plain form: unit-box variables, f = objective, g = [stability, scaled constraints]."""
+    """The plain form: unit-box variables, f = objective, g = [stability, scaled constraints, finite objective].
+
+    A parameter whose bounds are equal is fixed: it is not a variable of the plain problem (the
+    solver never sees it) and every controller built from a plain point carries its value exactly.
+    A design whose analysis raises an AnalysisError, an unstable one, or one whose objective is not
+    a finite number (ISE = inf without integral action, IAE = NaN) is infeasible in g; its f is
+    above every finite objective seen so far (no fixed cap that a real objective could exceed).
+    """
     d = problem.design
-    lo = np.array([b[1] for b in d.bounds])
-    hi = np.array([b[2] for b in d.bounds])
-    span = np.where(hi > lo, hi - lo, 1.0)
+    lo_all = np.array([b[1] for b in d.bounds])
+    hi_all = np.array([b[2] for b in d.bounds])
+    free = hi_all > lo_all
+    names = tuple(n for n, f in zip(d.names, free) if f)
+    lo, hi = lo_all[free], hi_all[free]
+    fixed = dict(d.fixed)
+    fixed.update({n: float(a) for n, a, b in d.bounds if not b > a})
     scales = [max(abs(k.bound), 1.0) for k in problem.constraints]
     # search-fidelity values differ from the certificate's by up to ~1e-4 relative (peak |u| on a 5 ms grid
     # against the reference on a 2 ms one): aim inside by BACKOFF of each bound
     backoff = [BACKOFF * s for s in scales]
+    n_g = 2 + len(scales)
     cache: dict[bytes, tuple[float, np.ndarray]] = {}
+    stats = SearchStats()
+    worst = [0.0]  # the largest finite |objective| seen
 
     def physical(u):
-        return lo + np.clip(np.asarray(u, dtype=float), 0.0, 1.0) * span
+        """The full parameter vector (``d.names`` order) at unit-box point ``u`` of the free ones."""
+        x = lo_all.copy()
+        x[free] = np.minimum(lo + np.clip(np.asarray(u, dtype=float), 0.0, 1.0) * (hi - lo), hi)
+        return x
 
     def evaluate_unit(u):
         key = np.asarray(u, dtype=float).tobytes()
         if key in cache:
             return cache[key]
         c = d.controller(physical(u))
-        ev = evaluate(problem, c, "search")
-        dist = stability_distance(problem, c, ev.stable)
-        if not ev.stable:
-            out = (UNSTABLE_OBJECTIVE, np.array([-dist] + [1.0] * len(scales)))
+        stats.evaluations += 1
+        try:
+            ev = evaluate(problem, c, "search")
+            dist = stability_distance(problem, c, ev.stable)
+        except AnalysisError as exc:  # the analysis cannot vouch for this point: infeasible here
+            stats.errors.append((c, str(exc)))
+            out = (2.0 * worst[0] + 1.0, np.ones(n_g))
         else:
-            g = [float(np.clip((gi + b) / s, -1e3, 1e3)) for gi, b, s in zip(ev.g, backoff, scales)]
-            f = float(ev.objective) if math.isfinite(ev.objective) else UNSTABLE_OBJECTIVE
-            out = (f, np.array([-dist] + g))
+            if not ev.stable:
+                out = (2.0 * worst[0] + 1.0, np.array([-dist] + [1.0] * len(scales) + [1.0]))
+            else:
+                stats.stable += 1
+                g = [float(np.clip((gi + b) / s, -1e3, 1e3)) for gi, b, s in zip(ev.g, backoff, scales)]
+                met = all(gi <= 0 for gi in ev.g)
+                if math.isfinite(ev.objective):
+                    f = float(ev.objective)
+                    worst[0] = max(worst[0], abs(f))
+                    out = (f, np.array([-dist] + g + [-1.0]))
+                    if met and dist >= 0 and (stats.best is None or f < stats.best[0]):
+                        stats.best = (f, np.asarray(u, dtype=float).copy())
+                else:
+                    if ev.objective == -math.inf and met:
+                        stats.unbounded.append(c)
+                    out = (2.0 * worst[0] + 1.0, np.array([-dist] + g + [1.0]))
         if len(cache) > 256:
             cache.clear()
         cache[key] = out
@@ -93,22 +142,24 @@ def compile_problem(problem: Problem) -> PlainProblem:
     plant = problem.plant
     extras = {
         "physical": physical,
+        "stats": stats,
         "frequency": {"w_rad_s": w, "G_jw": plant.freqresp(w)},
         "plant": {"num_terms": tuple((t.coef, t.order, t.delay_s) for t in plant.num.terms),
                   "den_terms": tuple((t.coef, t.order, t.delay_s) for t in plant.den.terms),
                   "freqresp": plant.freqresp},
         "spec": {
-            "names": d.names, "lo": lo, "hi": hi, "fixed": dict(d.fixed),
+            "names": names, "lo": lo, "hi": hi, "fixed": fixed,
             "objective_terms": problem.objective_parts(),
             "constraints": [(k.metric, k.op, k.bound, sc) for k, sc in zip(problem.constraints, scales)],
             "backoff": BACKOFF,
         },
-        "g_layout": ["stability: -(signed distance to the SBL boundary)"] + [str(k) for k in problem.constraints],
+        "g_layout": (["stability: -(signed distance to the SBL boundary)"] + [str(k) for k in problem.constraints]
+                     + ["objective finite: -1 when it is a number, +1 when not (inf, NaN)"]),
     }
     return PlainProblem(
-        names=d.names, lb=np.zeros(len(lo)), ub=np.ones(len(lo)),
+        names=names, lb=np.zeros(len(lo)), ub=np.ones(len(lo)),
         f=lambda u: evaluate_unit(u)[0], g=lambda u: evaluate_unit(u)[1],
-        n_constraints=1 + len(scales), x0=np.full(len(lo), 0.5), extras=extras,
+        n_constraints=n_g, x0=np.full(len(lo), 0.5), extras=extras,
     )
 
 
@@ -162,12 +213,16 @@ def _certify(problem: Problem, c: FOPID) -> tuple[Evaluation, tuple[str, ...]]:
 
 
 def _bound_analysis(problem: Problem, c: FOPID, ev: Evaluation) -> tuple[tuple[str, ...], tuple[str, ...]]:
-    """Parameters on a bound, and those where the objective keeps improving past it (a runaway)."""
+    """Parameters on a bound, and those where the objective keeps improving past it (a runaway).
+
+    A fixed parameter (equal bounds) is neither: the user fixed it."""
     d = problem.design
     at, runaway = [], []
     for name, lo, hi in d.bounds:
+        if not hi > lo:
+            continue
         v = getattr(c, name)
-        span = max(hi - lo, 1e-12)
+        span = hi - lo
         for side, b in (("lower", lo), ("upper", hi)):
             if abs(v - b) <= 1e-6 * span:
                 at.append(f"{name} at its {side} bound {b:g}")
@@ -181,10 +236,51 @@ def _bound_analysis(problem: Problem, c: FOPID, ev: Evaluation) -> tuple[tuple[s
                     ev2 = evaluate(problem, pushed, "certify")
                 except Exception:
                     continue
-                if ev2.feasible and ev2.objective < ev.objective * (1 - 1e-6):
+                if ev.feasible and ev2.feasible and ev2.objective < ev.objective * (1 - 1e-6):
                     runaway.append(f"{name}: the objective keeps improving past the {side} bound "
                                    f"({ev.objective:.6g} -> {ev2.objective:.6g} at {name} = {b + step:g})")
     return tuple(at), tuple(runaway)
+
+
+def _lam_values(problem: Problem) -> list[float]:
+    d = problem.design
+    if "lam" in d.names:
+        lo, hi = d.bound_of("lam")
+        return sorted({float(v) for v in np.linspace(lo, hi, 5)})
+    return [float(dict(d.fixed).get("lam", 1.0))]
+
+
+def _stable_cell(problem: Problem) -> tuple[FOPID | None, str]:
+    """A stable design of the box from the stability boundary locus (one exact test per cell), or why not.
+
+    Independent of the search: the SBL cells of the (Kp, Ki) box at a few lam, each labelled by the
+    exact stability test at its deepest point."""
+    from autotune.analysis.sbl import stability_region
+
+    d = problem.design
+    (k0, k1), (i0, i1) = d.bound_of("kp"), d.bound_of("ki")
+    if not (k1 > k0 and i1 > i0):
+        return None, "the stability boundary locus was not drawn (kp or ki is fixed)"
+    lams = _lam_values(problem)
+    for lam in lams:
+        try:
+            region = stability_region(problem.plant, lam, (k0, k1), (i0, i1), resolution=SBL_RESOLUTION)
+        except (AnalysisError, ModelError) as exc:
+            return None, f"the stability boundary locus at lam = {lam:g} could not be labelled ({exc})"
+        for cell in region.cells:
+            if cell.inside:
+                return FOPID(cell.test_point[0], cell.test_point[1], lam), ""
+    return None, (f"the stability boundary locus has no stable cell in kp [{k0:g}, {k1:g}] x ki [{i0:g}, {i1:g}] "
+                  f"at lam = {', '.join(f'{v:g}' for v in lams)}")
+
+
+def _unit_point(problem: Problem, plain: PlainProblem, c: FOPID) -> np.ndarray:
+    d = problem.design
+    out = []
+    for name in plain.names:
+        lo, hi = d.bound_of(name)
+        out.append((getattr(c, name) - lo) / (hi - lo))
+    return np.clip(np.array(out, dtype=float), 0.0, 1.0)
 
 
 def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None = None, seed: int = 0,
@@ -194,21 +290,44 @@ def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None =
     ``starts`` local runs from the best Latin-hypercube points of the design box (feasible first).
     ``polish``: a local solver (e.g. "nlopt:LN_COBYLA") run from the first solver's answer, as
     global methods are used in practice; the status is then the polish's, and notes say so.
+
+    The outcome is a certified design (``feasible``), or an honest status: ``infeasible`` (never
+    ``success`` when the certificate finds the design infeasible; ``certificate.reasons`` says
+    why), ``no_stabilising_design`` (no stable point was found in the box, and the stability
+    boundary locus has no stable cell there), ``unbounded`` (a design meeting every constraint has
+    objective -inf); or an AnalysisError when no candidate design can be certified at all. A search
+    evaluation whose analysis raises counts as infeasible at that point (counted in the notes).
     """
     t0 = time.perf_counter()
     problem = with_family(problem, family)
     if problem.objective is None:
         raise ValueError(f"problem {problem.name!r} has no [objective]")
     plain = compile_problem(problem)
+    stats: SearchStats = plain.extras["stats"]
+    physical = plain.extras["physical"]
     s = get_solver(solver)
     if not s.available():
         raise ValueError(f"solver {solver!r} is not installed (pip install {s.library})")
     opts = options or Options(seed=seed)
-    notes = []
-    candidates = starting_points(plain, seed=seed)[: max(starts, 1)] if "local" in s.capabilities else [plain.x0]
+    notes: list[str] = []
     best = None
     nfev = 0
-    for u0 in candidates:
+    cert_errors: list[str] = []
+    no_stable_why = "the stability boundary locus was not consulted"
+
+    def consider(r, c):
+        nonlocal best
+        try:
+            ev, active = _certify(problem, c)
+        except AnalysisError as exc:
+            cert_errors.append(f"C(s) = {c}: {exc}")
+            return
+        key = (not ev.feasible, not ev.stable, ev.max_violation if not ev.feasible else ev.objective)
+        if best is None or key < best[0]:
+            best = (key, r, c, ev, active)
+
+    def run_from(u0):
+        nonlocal nfev
         r = s.solve(plain, u0, opts)
         nfev += r.nfev
         if polish:
@@ -217,17 +336,65 @@ def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None =
             nfev += r.nfev
             notes.append(f"{solver} ended with status {first.status.value} after {first.nfev} evaluations; "
                          f"polished by {polish}")
-        c = problem.design.controller(plain.extras["physical"](r.x))
-        ev, active = _certify(problem, c)
-        key = (not ev.feasible, ev.max_violation if not ev.feasible else ev.objective)
-        if best is None or key < best[0]:
-            best = (key, r, c, ev, active)
+        consider(r, problem.design.controller(physical(r.x)))
+
+    if plain.n == 0:  # every parameter fixed by its bounds: the design is the one given
+        notes.append("every parameter is fixed by its bounds: the design is certified as given (no solver run)")
+        consider(SolverResult(np.zeros(0), math.nan, Status.SUCCESS, 0, 0.0, "no free parameter"),
+                 problem.design.controller(physical(np.zeros(0))))
+    else:
+        local = "local" in s.capabilities
+        for u0 in (starting_points(plain, seed=seed)[: max(starts, 1)] if local else [plain.x0]):
+            run_from(u0)
+        if stats.stable == 0 and (best is None or not best[3].stable):
+            found, why = _stable_cell(problem)
+            if found is not None:  # the search missed the stable region: start again inside it
+                notes.append(f"the search found no stable design; restarted from the stable SBL cell at C(s) = {found}")
+                run_from(_unit_point(problem, plain, found))
+            else:
+                no_stable_why = why
+    if best is None and stats.best is not None:  # no answer certifiable: the best search point
+        u = stats.best[1]
+        consider(SolverResult(u, stats.best[0], Status.FAILURE, 0, 0.0, "best search point"),
+                 problem.design.controller(physical(u)))
+    if best is None:
+        raise AnalysisError("no candidate design could be certified: " + "; ".join(cert_errors[:3]))
     _, r, c, ev, active = best
+    status = r.status
+    if cert_errors:
+        notes.append(f"{len(cert_errors)} candidate certificate(s) raised an analysis error and were set aside "
+                     f"(first: {cert_errors[0]})")
+    if stats.errors:
+        c0, msg = stats.errors[0]
+        notes.append(f"{len(stats.errors)} of {stats.evaluations} search evaluations raised an analysis error and "
+                     f"counted as infeasible points (first at C(s) = {c0}: {msg})")
+    unbounded = [cu for cu in stats.unbounded[:3]]
+    if ev.stable and ev.objective == -math.inf and ev.max_violation <= 1e-9:
+        unbounded.insert(0, c)
+    for cu in unbounded:
+        try:
+            evu = ev if cu is c else evaluate(problem, cu, "certify")
+        except AnalysisError:
+            continue
+        if evu.stable and evu.objective == -math.inf and evu.max_violation <= 1e-9:
+            c, ev, status = cu, evu, Status.UNBOUNDED
+            active = ()
+            what = ", ".join(f"{m} = {evu.values.get(m, math.nan):g}" for m, _ in problem.objective_parts())
+            notes.append(f"unbounded: the objective is -inf at C(s) = {cu} ({what}), which meets every constraint; "
+                         "bound the maximised metric by a constraint or change the objective")
+            break
+    if status != Status.UNBOUNDED and not ev.stable and stats.stable == 0 and plain.n:
+        status = Status.NO_STABILISING_DESIGN
+        unknown = f", {len(stats.errors)} of them could not be analysed" if stats.errors else ""
+        notes.append(f"no stabilising design in the box: none of the {stats.evaluations} designs evaluated was "
+                     f"closed-loop stable{unknown}, and {no_stable_why}")
+    elif status == Status.SUCCESS and not ev.feasible:
+        status = Status.INFEASIBLE
+        notes.append("the solver reported success but the certificate finds the point infeasible: "
+                     + "; ".join(ev.reasons))
     at, runaway = _bound_analysis(problem, c, ev)
     if runaway:
         notes.append("degenerate: the optimum runs away along a bound; add an effort or bandwidth limit")
-    if r.status == Status.SUCCESS and not ev.feasible:
-        notes.append("the solver reported success but the certificate finds the point infeasible")
     name = f"{solver}+{polish}" if polish else solver
-    return TuningResult(problem.name, problem.design.family, c, ev, name, r.status, nfev,
+    return TuningResult(problem.name, problem.design.family, c, ev, name, status, nfev,
                         time.perf_counter() - t0, active, at, runaway, tuple(notes), problem.horizon_s)

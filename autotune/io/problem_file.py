@@ -12,7 +12,7 @@ from pathlib import Path
 from autotune.errors import ModelError, ProblemFileError
 from autotune.models.dc_motor import DCMotor
 from autotune.models.fractional_tf import FractionalTF
-from autotune.problem import FAMILIES, PARAMETERS, Constraint, DesignSpace, Problem
+from autotune.problem import FAMILIES, PARAMETERS, Constraint, DesignSpace, Problem, objective_term_error
 
 SCHEMA = "autotune.problem/1"
 _TOP_KEYS = {"schema", "name", "description", "plant", "controller", "objective", "constraints", "relay", "evaluation"}
@@ -112,9 +112,10 @@ def parse_design(table: dict, path: str = "controller") -> DesignSpace:
     table = _table(table, path)
     family = table.get("family", "fopi")
     if family not in FAMILIES:
-        _fail(f"{path}.family", f"must be one of {', '.join(FAMILIES)}, got {family!r}")
+        _fail(f"{path}.family", f"must be one of {', '.join(FAMILIES)} (derivative action is not supported yet), "
+                                f"got {family!r}")
     params = PARAMETERS[family]
-    _unknown(table, {"family", "kp", "ki", "lam", "kd", "mu"}, path)
+    _unknown(table, {"family", "kp", "ki", "lam"}, path)  # kd, mu: no derivative action yet (not ignored)
     if family == "pi" and "lam" in table and table["lam"] != 1 and table["lam"] != [1, 1]:
         _fail(f"{path}.lam", "family 'pi' fixes lam = 1; remove lam or use family 'fopi'")
     bounds = []
@@ -186,6 +187,9 @@ def load_problem_dict(data: dict, source: str = "<dict>") -> Problem:
                 if t[0] not in METRICS:
                     _fail(f"objective.terms[{i}][0]", f"unknown metric {t[0]!r}; known: {', '.join(METRICS)}")
                 out.append((t[0], _number(t[1], f"objective.terms[{i}][1]")))
+                why = objective_term_error(*out[-1])
+                if why:
+                    _fail(f"objective.terms[{i}][1]", why)
             terms = tuple(out)
             objective = " + ".join(f"{w:g}*{m}" for m, w in terms)
     constraints = parse_constraints(data.get("constraints", []))

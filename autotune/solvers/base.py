@@ -22,9 +22,14 @@ class Status(str, enum.Enum):
     INFEASIBLE = "infeasible"            # the solver reports no feasible point
     FAILURE = "failure"                  # anything else the native solver reports
     NOT_INSTALLED = "not_installed"
+    # outcomes of a whole tune (autotune.tune), never of a solver alone
+    NO_STABILISING_DESIGN = "no_stabilising_design"  # no point of the box was found closed-loop stable
+    UNBOUNDED = "unbounded"              # a design meeting every constraint has objective -inf
 
 
-#: Values solvers see for the objective and constraints are clipped to +-BIG (no inf, no NaN).
+#: Constraint values solvers see are clipped to +-BIG (no inf, no NaN). The objective is not clipped:
+#: a non-finite f is replaced by a value above every finite f seen so far and the point is never the
+#: best feasible one (no fixed cap that a real objective could exceed).
 BIG = 1e6
 
 
@@ -75,6 +80,10 @@ class Counted:
         self.t0 = time.perf_counter()
         self._cache: dict[bytes, tuple[float, np.ndarray]] = {}
         self.best: tuple[float, np.ndarray] | None = None
+        self.worst = 0.0  # the largest finite |f| seen
+
+    def _penalty(self) -> float:
+        return 2.0 * self.worst + 1.0
 
     def _eval(self, x) -> tuple[float, np.ndarray]:
         x = np.clip(np.asarray(x, dtype=float), self.p.lb, self.p.ub)
@@ -82,13 +91,18 @@ class Counted:
         hit = self._cache.get(key)
         if hit is None:
             self.nfev += 1
-            f = float(np.clip(np.nan_to_num(self.p.f(x), nan=BIG, posinf=BIG, neginf=-BIG), -BIG, BIG))
+            f = float(self.p.f(x))
             g = np.clip(np.nan_to_num(np.asarray(self.p.g(x), dtype=float), nan=BIG, posinf=BIG, neginf=-BIG), -BIG, BIG)
+            ok = np.isfinite(f)
+            if ok:
+                self.worst = max(self.worst, abs(f))
+            else:
+                f = self._penalty()
             hit = (f, g)
             if len(self._cache) > 64:
                 self._cache.clear()
             self._cache[key] = hit
-            if np.all(g <= 1e-9) and (self.best is None or f < self.best[0]):
+            if ok and np.all(g <= 1e-9) and (self.best is None or f < self.best[0]):
                 self.best = (f, x.copy())
         return hit
 

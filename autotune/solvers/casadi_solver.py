@@ -27,7 +27,7 @@ returns with the exact analysis. What is a surrogate, and what is not:
 * ``ms <= M``: |1 + L(jw)| >= 1/M on the grid (exact on the grid points, not in between).
 * closed-loop stability (g[0]), ``u_peak_*`` and every other metric without a smooth
   formula: the exact search-fidelity ``problem.g`` (already scaled, ``<= 0`` met, index
-  1 + position in spec["constraints"]) through a ``casadi.Callback`` whose Jacobian is by
+  1 + position in spec["constraints"]; the rows after those, e.g. "objective finite", too) through a ``casadi.Callback`` whose Jacobian is by
   central differences of half-width ``FD_STEP`` = 1e-4 in the unit box, one-sided at a bound
   (a deliberate smoothing step, see ``FD_STEP``; casadi's own ``enable_fd`` would step
   outside the box at a bound and use tiny steps that see the kinks of u_peak).
@@ -225,6 +225,7 @@ class CasadiIpopt(Solver):
         # ---- constraints ----------------------------------------------------------------------
         cons = spec["constraints"]
         exact_idx = [0] + [1 + i for i, (mt, op, _b, _s) in enumerate(cons) if (mt, op) not in _SMOOTH]
+        exact_idx += list(range(1 + len(cons), problem.n_constraints))  # e.g. "objective finite": exact only
         gcb = _exact_callback(ca, "exact_g", lambda x: c.g(x)[exact_idx], n, len(exact_idx),
                               problem.lb, problem.ub)
         callbacks.append(gcb)

@@ -77,8 +77,12 @@ class NloptSolver(Solver):
         except nlopt.RoundoffLimited:
             code, x = nlopt.ROUNDOFF_LIMITED, (c.best[1] if c.best else x0)
             fun = c.best[0] if c.best else np.nan
-        except (RuntimeError, ValueError) as exc:
-            return SolverResult(x0, np.nan, Status.FAILURE, c.nfev, c.elapsed, str(exc), "exception")
+        except (RuntimeError, ValueError, getattr(nlopt, "exception", RuntimeError)) as exc:
+            # nlopt's generic failure (e.g. SLSQP's "inequality constraints incompatible" on a box where
+            # every point is infeasible): FAILURE, at the best feasible point seen if any
+            x, fun, why = c.settle(c.best[1] if c.best else x0, c.best[0] if c.best else np.nan)
+            return SolverResult(x, fun, Status.FAILURE, c.nfev, c.elapsed,
+                                f"nlopt raised {type(exc).__name__}: {exc}" + (f"; {why}" if why else ""), "exception")
         status = {
             nlopt.SUCCESS: Status.SUCCESS, nlopt.STOPVAL_REACHED: Status.SUCCESS,
             nlopt.FTOL_REACHED: Status.SUCCESS, nlopt.XTOL_REACHED: Status.SUCCESS,

@@ -1,0 +1,279 @@
+"""Tuning never reports a wrong success (issue 7, class 6).
+
+A tune ends with a certified design, an honest infeasible / unbounded / "no stabilising
+design" status, or a clear error. Each test here failed on the code before the fix.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from autotune.errors import AnalysisError, ModelError, ProblemFileError
+from autotune.evaluation import evaluate
+from autotune.io.problem_file import load_problem_dict
+from autotune.models import FractionalTF, pi
+from autotune.problem import Constraint, DesignSpace, Problem
+from autotune.solvers import Options, Status, get_solver, names
+from autotune.tune import compile_problem, tune
+
+BUDGET = Options(max_evals=300, max_time_s=20)
+
+
+def problem(expr="1/(s + 1)", family="pi", kp=(0.0, 2.0), ki=(0.5, 4.0), lam=None, objective="ise_setpoint",
+            constraints=(), terms=None, horizon_s=None, delay_s=None):
+    d = {"schema": "autotune.problem/1", "name": "t", "plant": {"expr": expr},
+         "controller": {"family": family, "kp": list(kp), "ki": list(ki)},
+         "objective": {"terms": [list(t) for t in terms]} if terms else {"metric": objective},
+         "constraints": [{"metric": m, "op": op, "bound": b} for m, op, b in constraints]}
+    if lam is not None:
+        d["controller"]["lam"] = list(lam)
+    if horizon_s is not None:
+        d["evaluation"] = {"horizon_s": horizon_s}
+    if delay_s is not None:
+        d["plant"]["delay_s"] = delay_s
+    return load_problem_dict(d)
+
+
+def _installed(solver: str) -> bool:
+    return get_solver(solver).available()
+
+
+def corner_ise(kp, ki):
+    """1/(s+1) with PI: E = (s+1)/(s^2 + (1+Kp) s + Ki), ISE = (Ki + 1)/(2 Ki (1 + Kp))."""
+    return (ki + 1) / (2 * ki * (1 + kp))
+
+
+# ---------------------------------------------------------------- fixed parameters
+@pytest.mark.parametrize("solver", names())
+def test_fixed_parameter_stays_fixed_for_every_adapter(solver):
+    """lam = [1, 1] in an FO-PI box: lam stays exactly 1, the solver sees only (kp, ki), and a claimed
+    success is the PI corner optimum (2, 4), ISE = 5/24 by the closed form (not a stored number)."""
+    if not _installed(solver):
+        pytest.skip(f"{solver} not installed")
+    p = problem(family="fopi", lam=(1.0, 1.0))
+    assert compile_problem(p).names == ("kp", "ki")
+    r = tune(p, solver, options=BUDGET)
+    assert r.controller.lam == 1.0, (solver, r.controller)
+    assert r.feasible and math.isfinite(r.objective)
+    assert r.objective == pytest.approx(corner_ise(r.controller.kp, r.controller.ki), rel=1e-9)
+    if r.status == Status.SUCCESS:
+        tol = 2e-2 if "global" in get_solver(solver).capabilities else 1e-3
+        assert r.objective == pytest.approx(5 / 24, rel=tol), (solver, r.controller)
+    assert not any(a.startswith("lam") for a in r.at_bound + r.runaway)
+
+
+def test_fixed_order_near_two_stays_inside_the_order_range():
+    """lam = [1.5, 1.5]: before, span 1 let lam reach 2.5 (a ModelError mid-run)."""
+    r = tune(problem(family="fopi", lam=(1.5, 1.5)), options=BUDGET)
+    assert r.controller.lam == 1.5 and r.feasible
+
+
+def test_every_parameter_fixed_is_certified_as_given():
+    p = problem(family="fopi", kp=(1.0, 1.0), ki=(2.0, 2.0), lam=(1.0, 1.0))
+    r = tune(p, options=BUDGET)
+    c = r.controller
+    assert (c.kp, c.ki, c.lam) == (1.0, 2.0, 1.0)
+    assert r.objective == pytest.approx(corner_ise(1.0, 2.0), rel=1e-9) and r.nfev == 0
+
+
+# ---------------------------------------------------------------- non-finite objectives
+@pytest.mark.parametrize("solver", names())
+def test_non_finite_objective_is_never_a_feasible_success(solver):
+    """PM >= 179 deg on 1/(s+1): Ki = 0 meets it with ISE = inf. Before, inf was replaced by 1e3, beat the
+    finite ISEs (> 1000) of the PM-feasible designs and was certified "feasible"."""
+    if not _installed(solver):
+        pytest.skip(f"{solver} not installed")
+    p = problem(ki=(0.0, 4.0), constraints=[("pm_deg", ">=", 179.0)])
+    r = tune(p, solver, options=BUDGET)
+    if r.feasible:
+        assert math.isfinite(r.objective) and r.certificate.values["pm_deg"] >= 179.0
+        assert r.objective == pytest.approx(corner_ise(r.controller.kp, r.controller.ki), rel=1e-9)
+    else:
+        assert r.status != Status.SUCCESS and r.certificate.reasons
+    if r.status == Status.SUCCESS:
+        assert r.feasible
+
+
+def test_compiled_problem_marks_a_non_finite_objective_infeasible():
+    """At Ki = 0 (Kp = 0.5, stable, PM = inf) ISE = inf: the plain g has a violated row, f stays finite."""
+    p = problem(ki=(0.0, 4.0), constraints=[("pm_deg", ">=", 179.0)])
+    plain = compile_problem(p)
+    u = np.array([0.25, 0.0])  # Kp = 0.5, Ki = 0
+    f, g = plain.f(u), plain.g(u)
+    assert math.isfinite(f) and np.max(g) > 0 and plain.extras["g_layout"][-1].startswith("objective")
+    ev = evaluate(p, pi(0.5, 0.0))
+    assert ev.stable and math.isinf(ev.objective) and not ev.feasible
+    assert any("objective" in why for why in ev.reasons)
+    finite = plain.f(np.array([0.25, 0.5]))  # a real design: its f is below the non-finite one's
+    assert finite < f
+
+
+def test_nan_metric_is_not_feasible_and_says_why():
+    """horizon_s = 1e9: IAE is NaN (the time-domain limit refuses); before, "feasible"."""
+    p = problem(objective="iae_setpoint", horizon_s=1e9)
+    ev = evaluate(p, pi(1.0, 1.0))
+    assert not ev.feasible
+    assert any("iae_setpoint" in why for why in ev.reasons), ev.reasons
+    r = tune(p, options=Options(max_evals=40))
+    assert not r.feasible and r.status != Status.SUCCESS
+    assert any("iae_setpoint" in why for why in r.certificate.reasons)
+
+
+def test_nan_in_a_constraint_metric_is_not_feasible(monkeypatch):
+    import autotune.evaluation as evaluation
+
+    real = evaluation.metric_value
+
+    def fake(name, *a, **k):
+        return math.nan if name == "ms" else real(name, *a, **k)
+
+    monkeypatch.setattr(evaluation, "metric_value", fake)
+    ev = evaluate(problem(constraints=[("ms", "<=", 2.0)]), pi(1.0, 1.0))
+    assert ev.stable and math.isfinite(ev.objective) and not ev.feasible
+    assert any("ms" in why for why in ev.reasons)
+
+
+# ---------------------------------------------------------------- analysis errors mid-run
+def test_an_analysis_error_at_one_point_is_an_infeasible_point(monkeypatch):
+    """An AnalysisError in the search at small Ki counts as infeasible there (and in the notes); the run
+    goes on and the answer's certificate is the exact one."""
+    import autotune.tune as tune_mod
+
+    real = tune_mod.evaluate
+    raised = []
+
+    def flaky(problem_, c, fidelity="certify"):
+        if fidelity == "search" and c.ki < 1.0:
+            raised.append(c.ki)
+            raise AnalysisError("could not bound the characteristic function near s = 0")
+        return real(problem_, c, fidelity)
+
+    monkeypatch.setattr(tune_mod, "evaluate", flaky)
+    p = problem(ki=(0.0, 4.0))
+    r = tune(p, options=BUDGET)
+    assert raised and r.feasible
+    assert any("analysis error" in n and str(len(set(raised))) in n for n in r.notes), r.notes
+    exact = real(p, r.controller, "certify")
+    assert r.certificate.fidelity == "certify" and r.objective == exact.objective
+    assert r.objective == pytest.approx(5 / 24, rel=1e-3)
+
+
+def test_an_analysis_error_in_every_certificate_is_a_clear_error(monkeypatch):
+    import autotune.tune as tune_mod
+
+    real = tune_mod.evaluate
+
+    def broken(problem_, c, fidelity="certify"):
+        if fidelity == "certify":
+            raise AnalysisError("could not bound the characteristic function near s = 0")
+        return real(problem_, c, fidelity)
+
+    monkeypatch.setattr(tune_mod, "evaluate", broken)
+    with pytest.raises(AnalysisError, match="certif"):
+        tune(problem(), options=Options(max_evals=60))
+
+
+def test_integrating_process_with_dead_time_and_ki_near_zero():
+    """e^{-s}/(s (s+1)), PI, ki from 0: feasible (the seed issue saw one evaluation abort the run)."""
+    p = problem("1/(s*(s+1))", ki=(0.0, 0.2), kp=(0.0, 1.0), delay_s=1.0, constraints=[("pm_deg", ">=", 30.0)])
+    r = tune(p, options=Options(max_evals=150))
+    assert r.feasible and r.certificate.values["pm_deg"] >= 30.0
+    assert math.isfinite(r.objective)
+
+
+# ---------------------------------------------------------------- no stabilising design
+def test_unstabilisable_plant_ends_with_an_honest_status():
+    """1/(s - 1) e^{-2s}: no PI stabilises it (delay/time constant 2 > 1)."""
+    p = problem("1/(s - 1)", kp=(0.0, 10.0), ki=(0.0, 10.0), delay_s=2.0)
+    r = tune(p, options=Options(max_evals=150))
+    assert r.status == Status.NO_STABILISING_DESIGN
+    assert not r.feasible and not r.certificate.stable
+    assert any(n.startswith("no stabilising design in the box") for n in r.notes)
+
+
+# ---------------------------------------------------------------- schema and unboundedness
+def test_fopid_is_rejected_at_load_time():
+    with pytest.raises(ProblemFileError, match=r"controller\.family.*fopi, pi"):
+        problem(family="fopid")
+    with pytest.raises(ModelError, match="fopi"):
+        DesignSpace("fopid", (("kp", 0, 1), ("ki", 0, 1), ("lam", 0.5, 1.5), ("kd", 0, 1), ("mu", 0.5, 1.5)))
+
+
+def test_negative_weight_on_a_cost_is_rejected_at_load_time():
+    """-1 * ise_setpoint: ISE >= 0 grows without bound towards the stability boundary, so maximising it is
+    unbounded on every plant; the file says so (key path), and so does the Python API."""
+    with pytest.raises(ProblemFileError, match=r"objective\.terms\[0\]\[1\].*ise_setpoint"):
+        problem(terms=[("ise_setpoint", -1.0)])
+    good = problem()
+    with pytest.raises(ModelError, match="ise_setpoint"):
+        Problem("t", good.plant, "", good.design, "x", (), objective_terms=(("ise_setpoint", -1.0),))
+
+
+def test_maximising_a_margin_that_reaches_infinity_is_unbounded():
+    """-1 * gm_db on 1/(s+1): the phase never reaches -180 deg, GM = inf for every PI, so the objective is
+    -inf: "unbounded", never a feasible success (before: success, objective -inf, feasible)."""
+    r = tune(problem(terms=[("gm_db", -1.0)]), options=BUDGET)
+    assert r.status == Status.UNBOUNDED and not r.feasible
+    assert r.objective == -math.inf
+    assert any(n.startswith("unbounded") for n in r.notes)
+
+
+def test_maximising_a_bounded_margin_is_allowed():
+    """-1 * pm_deg with a box that keeps a crossover (Kp >= 2): a finite, certified optimum."""
+    r = tune(problem(kp=(2.0, 4.0), terms=[("pm_deg", -1.0)]), options=BUDGET)
+    assert r.feasible and math.isfinite(r.objective)
+    assert r.objective == pytest.approx(-r.certificate.values["pm_deg"], rel=1e-12)
+
+
+# ---------------------------------------------------------------- property: feasible means feasible
+def _independent_margins(G, kp, ki):
+    """GM (both ways, dB) and PM (deg) of L = (Kp + Ki/s) G from a dense log grid with bracketing."""
+    w = np.geomspace(1e-5, 1e5, 200001)
+    L = (kp + ki / (1j * w)) * G(1j * w)
+    mag, ph = np.abs(L), np.unwrap(np.angle(L))
+    pm = math.inf
+    for i in np.nonzero(np.diff(np.sign(mag - 1.0)))[0]:
+        t = (1.0 - mag[i]) / (mag[i + 1] - mag[i])
+        p = ph[i] + t * (ph[i + 1] - ph[i])
+        pm = min(pm, 180.0 + math.degrees((p + math.pi) % (2 * math.pi) - math.pi))
+    up, down = math.inf, -math.inf
+    k = np.round((ph + math.pi) / (2 * math.pi))  # phase crossings of -180 deg (mod 360)
+    x = ph + math.pi - 2 * math.pi * k
+    for i in np.nonzero((np.diff(np.sign(x)) != 0) & (np.diff(k) == 0))[0]:
+        t = x[i] / (x[i] - x[i + 1])
+        m = mag[i] + t * (mag[i + 1] - mag[i])
+        db = -20 * math.log10(m)
+        if db > 0:
+            up = min(up, db)
+        else:
+            down = max(down, db)
+    return min(up, -down), pm
+
+
+@settings(max_examples=12, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
+@given(order=st.sampled_from([1, 2]), t1=st.floats(0.1, 5.0), t2=st.floats(0.05, 2.0), k=st.floats(0.2, 5.0),
+       gm=st.floats(2.0, 12.0), pm=st.floats(20.0, 70.0))
+def test_reported_feasible_designs_pass_an_independent_check(order, t1, t2, k, gm, pm):
+    """Random stable first/second-order plants, random GM/PM specs: every design that tune reports
+    feasible meets them by a dense-grid margin computation and is stable by np.roots (lam = 1)."""
+    den = np.poly1d([t1, 1.0]) if order == 1 else np.poly1d([t1, 1.0]) * np.poly1d([t2, 1.0])
+    expr = f"{k!r}/(({t1!r} s + 1)" + (f"({t2!r} s + 1))" if order == 2 else ")")
+    p = problem(expr, kp=(0.0, 20.0), ki=(0.0, 20.0), constraints=[("gm_db", ">=", gm), ("pm_deg", ">=", pm)])
+    r = tune(p, options=Options(max_evals=150, max_time_s=20))
+    if not r.feasible:
+        assert r.status != Status.SUCCESS
+        return
+    kp, ki = r.controller.kp, r.controller.ki
+    assert r.controller.lam == 1.0
+    # s D(s) + k (Kp s + Ki): every root in the open left half-plane
+    char = np.poly1d([1.0, 0.0]) * den + k * np.poly1d([kp, ki])
+    assert np.all(np.roots(char.coeffs).real < 0), (expr, kp, ki)
+    gm_ind, pm_ind = _independent_margins(lambda s: k / den(s), kp, ki)
+    assert gm_ind >= gm - 1e-3 and pm_ind >= pm - 1e-3, (expr, kp, ki, gm_ind, pm_ind)
+    ev = r.certificate
+    assert ev.values["pm_deg"] == pytest.approx(pm_ind, abs=1e-3) or (math.isinf(pm_ind) and math.isinf(ev.values["pm_deg"]))
