@@ -1,21 +1,42 @@
-"""The ``autotune`` command: ``analyze``, ``sbl``, ``demo``.
+"""The ``autotune`` command: ``analyze``, ``simulate``, ``sbl``, ``relay``, ``tune``, ``solvers``, ``demo``.
 
-Input errors exit with code 2 and one line naming the problem, never a traceback.
+The contract (every subcommand):
+
+- **exit 0**: the answer on stdout. Warnings raised while computing it (numpy, scipy,
+  autotune's own :class:`~autotune.errors.AccuracyWarning`) are collected and shown as
+  one line each on stderr, ``autotune: warning: <Category>: <message>`` (distinct ones,
+  at most ``autotune.io.cli_args.MAX_WARNINGS``); nothing else reaches stderr.
+- **exit 2**: bad input. ONE line on stderr, ``autotune: error: ...``, naming the option
+  (argparse types reject NaN, inf and out-of-range numbers with the option's name), the
+  problem file and key path, or the output file. Raised as
+  :class:`~autotune.errors.AutotuneError` (and ``OSError`` for files).
+- **exit 3**: an internal error (a bug: any other exception, including RecursionError,
+  FloatingPointError and MemoryError). ONE line,
+  ``autotune: error: internal error in <command>: <Type>: <message> (please report)``;
+  set ``AUTOTUNE_DEBUG=1`` for the traceback. A plain ``ValueError`` from numpy/scipy is
+  such an internal error, not an input error: input checks raise typed errors.
+
+Never a traceback on stderr without ``AUTOTUNE_DEBUG``.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
+import warnings
 from pathlib import Path
 
-from autotune.errors import AutotuneError
+from autotune.errors import AnalysisError, AutotuneError
+from autotune.io.cli_args import ORDER, integer, in_range, nonnegative, one_line, positive, real, solver_name, warning_lines
+
+EXIT_OK, EXIT_INPUT, EXIT_INTERNAL = 0, 2, 3
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit code 2
-        self.exit(2, f"autotune: error: {message}\n")
+        self.exit(EXIT_INPUT, f"autotune: error: {' '.join(str(message).split())}\n")
 
 
 def _controller(args, problem):
@@ -55,14 +76,21 @@ def cmd_analyze(args) -> int:
             if a.matignon is None:
                 raise AutotuneError("--wplane needs commensurate orders without dead time (Matignon's test)")
             plots.plot_wplane(a.matignon, args.wplane, title)
-    metrics = None
+    metrics, metrics_error = None, None
     if not args.no_metrics:
         from autotune.analysis.metrics import loop_metrics
+        from autotune.errors import AnalysisError
 
         if a.stability.stable:
-            metrics = loop_metrics(problem.plant, ctrl, horizon_s=args.horizon, dt_s=args.dt).as_dict()
+            try:
+                metrics = loop_metrics(problem.plant, ctrl, horizon_s=args.horizon, dt_s=args.dt).as_dict()
+            except AnalysisError as exc:  # the margins stand; say why the metrics do not
+                metrics_error = " ".join(str(exc).split())
+                warnings.warn(f"metrics not computed: {metrics_error}", RuntimeWarning)
     if args.json:
         out = {"problem": problem.name, "plant_source": problem.plant_source, **a.as_dict(), "metrics": metrics}
+        if metrics_error:
+            out["metrics_error"] = metrics_error
         print(dumps(out))
         return 0
     m = a.margins
@@ -85,6 +113,8 @@ def cmd_analyze(args) -> int:
         print(f"IAE       setpoint {metrics['iae_setpoint']:.6g}, load {metrics['iae_load']:.6g} (0..{args.horizon:g} s)")
         print(f"step      overshoot {metrics['overshoot_pct']:.4g} %, rise {metrics['rise_time_s']:.4g} s, "
               f"settling (2 %) {metrics['settling_time_s']:.4g} s, peak |u| {metrics['u_peak_setpoint']:.6g}")
+    elif metrics_error:
+        print(f"metrics   none: {metrics_error}")
     elif not args.no_metrics:
         print("metrics   none: the closed loop is unstable")
     return 0
@@ -132,9 +162,7 @@ def cmd_relay(args) -> int:
         v = getattr(args, key)
         if v is not None:
             values[key] = v
-    if "seed" in values:
-        values["seed"] = int(values["seed"])
-    settings = RelaySettings(**values)
+    settings = RelaySettings(**values)  # the problem file checked seed is an integer; never truncate it here
     result = relay_test(problem.plant, settings)
     if args.plot:
         from autotune import plots
@@ -170,7 +198,14 @@ def cmd_tune(args) -> int:
     from autotune.io.problem_file import load_problem
     from autotune.tune import tune
 
+    from autotune.solvers import get_solver
+
     problem = load_problem(args.problem)
+    if problem.objective is None:
+        raise AutotuneError(f"{args.problem}: no [objective] to minimise (add [objective] metric = \"ise_setpoint\")")
+    for opt, name in (("--solver", args.solver), ("--polish", args.polish)):
+        if name is not None and not get_solver(name).available():
+            raise AutotuneError(f"{opt} {name}: not installed (pip install {get_solver(name).library})")
     r = tune(problem, args.solver, args.family, args.seed, args.starts, polish=args.polish)
     if args.plot:
         _plot_tuning(problem, r, args.plot)
@@ -230,6 +265,9 @@ def _window(args, problem, lam):
     """Plot window: explicit ranges, else the design bounds widened to show the curve's start."""
     from autotune.analysis.sbl import complex_root_boundary
 
+    for opt, rng in (("--kp-range", args.kp_range), ("--ki-range", args.ki_range)):
+        if rng and not rng[0] < rng[1]:
+            raise AutotuneError(f"{opt}: LO must be < HI, got {rng[0]:g} {rng[1]:g}")
     if args.kp_range and args.ki_range:
         return tuple(args.kp_range), tuple(args.ki_range)
     kp_lo, kp_hi = problem.design.bound_of("kp")
@@ -412,34 +450,34 @@ def build_parser() -> argparse.ArgumentParser:
 
     a = sub.add_parser("analyze", help="margins (all crossings), Ms, stability of one controller")
     a.add_argument("problem", help="problem file (TOML)")
-    a.add_argument("--kp", type=float, required=True)
-    a.add_argument("--ki", type=float, required=True)
-    a.add_argument("--lam", type=float, default=None, help="integral order (default 1)")
-    a.add_argument("--kd", type=float, default=0.0)
-    a.add_argument("--mu", type=float, default=1.0, help="derivative order (default 1)")
+    a.add_argument("--kp", type=real, required=True)
+    a.add_argument("--ki", type=real, required=True)
+    a.add_argument("--lam", type=ORDER, default=None, help="integral order in (0, 2] (default 1)")
+    a.add_argument("--kd", type=real, default=0.0)
+    a.add_argument("--mu", type=ORDER, default=1.0, help="derivative order in (0, 2] (default 1)")
     a.add_argument("--json", action="store_true", help="one strict JSON object on stdout")
     a.add_argument("--bode", metavar="FILE.png")
     a.add_argument("--nyquist", metavar="FILE.png")
     a.add_argument("--wplane", metavar="FILE.png", help="Matignon w-plane root plot")
-    a.add_argument("--horizon", type=float, default=20.0, help="horizon of the time-domain metrics (s)")
-    a.add_argument("--dt", type=float, default=1e-3, help="time step of the metrics' responses (s)")
+    a.add_argument("--horizon", type=positive, default=20.0, help="horizon of the time-domain metrics (s)")
+    a.add_argument("--dt", type=positive, default=1e-3, help="time step of the metrics' responses (s)")
     a.add_argument("--no-metrics", action="store_true", help="margins and stability only")
     a.set_defaults(func=cmd_analyze)
 
     m = sub.add_parser("simulate", help="closed-loop step response to CSV (t_s, r, y, u, e)")
     m.add_argument("problem")
-    m.add_argument("--kp", type=float, required=True)
-    m.add_argument("--ki", type=float, required=True)
-    m.add_argument("--lam", type=float, default=None)
-    m.add_argument("--kd", type=float, default=0.0)
-    m.add_argument("--mu", type=float, default=1.0)
+    m.add_argument("--kp", type=real, required=True)
+    m.add_argument("--ki", type=real, required=True)
+    m.add_argument("--lam", type=ORDER, default=None, help="integral order in (0, 2] (default 1)")
+    m.add_argument("--kd", type=real, default=0.0)
+    m.add_argument("--mu", type=ORDER, default=1.0)
     m.add_argument("--input", choices=["setpoint", "load", "output"], default="setpoint")
-    m.add_argument("--t-final", type=float, default=20.0, help="s")
-    m.add_argument("--dt", type=float, default=1e-3, help="s")
+    m.add_argument("--t-final", type=positive, default=20.0, help="s")
+    m.add_argument("--dt", type=positive, default=1e-3, help="s")
     m.add_argument("--method", choices=["auto", "reference", "stepping", "oustaloup"], default="auto",
                    help="oustaloup: an explicitly flagged approximation (N=5, 1e-3..1e3 rad/s)")
-    m.add_argument("--u-min", type=float, default=None, help="actuator lower limit (controller output)")
-    m.add_argument("--u-max", type=float, default=None, help="actuator upper limit")
+    m.add_argument("--u-min", type=real, default=None, help="actuator lower limit (controller output)")
+    m.add_argument("--u-max", type=real, default=None, help="actuator upper limit")
     m.add_argument("--anti-windup", choices=["back-calculation", "clamping", "none"], default="back-calculation")
     m.add_argument("--out", required=True, metavar="FILE.csv")
     m.add_argument("--plot", metavar="FILE.png")
@@ -447,26 +485,28 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("sbl", help="stability boundary locus and labelled regions for one lam")
     s.add_argument("problem")
-    s.add_argument("--lam", type=float, required=True)
-    s.add_argument("--gm-db", type=float, default=None, help="GM spec (default: the problem's gm_db constraint)")
-    s.add_argument("--pm-deg", type=float, default=None, help="PM spec (default: the problem's pm_deg constraint)")
-    s.add_argument("--kp-range", type=float, nargs=2, metavar=("LO", "HI"))
-    s.add_argument("--ki-range", type=float, nargs=2, metavar=("LO", "HI"))
-    s.add_argument("--resolution", type=int, default=300, help="raster size for the cells (pixels per side)")
+    s.add_argument("--lam", type=in_range(0.0, 2.0, open_lo=True, open_hi=True), required=True, help="in (0, 2)")
+    s.add_argument("--gm-db", type=in_range(0.0, 120.0), default=None,
+                   help="GM spec in dB, [0, 120] (default: the problem's gm_db constraint)")
+    s.add_argument("--pm-deg", type=in_range(0.0, 180.0, open_hi=True), default=None,
+                   help="PM spec in deg, [0, 180) (default: the problem's pm_deg constraint)")
+    s.add_argument("--kp-range", type=real, nargs=2, metavar=("LO", "HI"))
+    s.add_argument("--ki-range", type=real, nargs=2, metavar=("LO", "HI"))
+    s.add_argument("--resolution", type=integer(2), default=300, help="raster size for the cells (pixels per side)")
     s.add_argument("--json", action="store_true")
     s.add_argument("--plot", metavar="FILE.png")
     s.set_defaults(func=cmd_sbl)
 
     r = sub.add_parser("relay", help="relay-feedback experiment: limit cycle, Ku, Pu and PI tuning rules")
     r.add_argument("problem")
-    r.add_argument("--high", type=float, default=None, help="relay output when y falls below --switch-on")
-    r.add_argument("--low", type=float, default=None, help="relay output when y rises above --switch-off")
-    r.add_argument("--switch-on", dest="switch_on", type=float, default=None)
-    r.add_argument("--switch-off", dest="switch_off", type=float, default=None)
-    r.add_argument("--t-final", dest="t_final_s", type=float, default=None, help="s")
-    r.add_argument("--sample-time", dest="sample_time_s", type=float, default=None, help="sampled relay (s)")
-    r.add_argument("--bias", type=float, default=None)
-    r.add_argument("--noise-std", dest="noise_std", type=float, default=None, help="needs --sample-time")
+    r.add_argument("--high", type=real, default=None, help="relay output when y falls below --switch-on")
+    r.add_argument("--low", type=real, default=None, help="relay output when y rises above --switch-off")
+    r.add_argument("--switch-on", dest="switch_on", type=real, default=None)
+    r.add_argument("--switch-off", dest="switch_off", type=real, default=None)
+    r.add_argument("--t-final", dest="t_final_s", type=positive, default=None, help="s")
+    r.add_argument("--sample-time", dest="sample_time_s", type=positive, default=None, help="sampled relay (s)")
+    r.add_argument("--bias", type=real, default=None)
+    r.add_argument("--noise-std", dest="noise_std", type=nonnegative, default=None, help="needs --sample-time")
     r.add_argument("--json", action="store_true")
     r.add_argument("--plot", metavar="FILE.png")
     r.set_defaults(func=cmd_relay)
@@ -474,10 +514,11 @@ def build_parser() -> argparse.ArgumentParser:
     t = sub.add_parser("tune", help="minimise the problem's objective under its constraints, certified")
     t.add_argument("problem")
     t.add_argument("--family", choices=["fopi", "pi"], default=None, help="default: the problem's")
-    t.add_argument("--solver", default="nlopt:LN_COBYLA", help="see `autotune solvers`")
-    t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--starts", type=int, default=1, help="local runs from the best sampled start points")
-    t.add_argument("--polish", default=None, metavar="LOCAL", help="a local solver run from the answer, e.g. nlopt:LN_COBYLA")
+    t.add_argument("--solver", type=solver_name, default="nlopt:LN_COBYLA", help="see `autotune solvers`")
+    t.add_argument("--seed", type=integer(0, 2**63 - 1), default=0)
+    t.add_argument("--starts", type=integer(1, 1000), default=1, help="local runs from the best sampled start points")
+    t.add_argument("--polish", type=solver_name, default=None, metavar="LOCAL",
+                   help="a local solver run from the answer, e.g. nlopt:LN_COBYLA")
     t.add_argument("--json", action="store_true")
     t.add_argument("--plot", metavar="FILE.png", help="the optimum in its (Kp, Ki) region and its step response")
     t.set_defaults(func=cmd_tune)
@@ -493,13 +534,36 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """Run one subcommand under the contract of the module docstring; returns the exit code."""
     args = build_parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except (AutotuneError, ValueError, OSError) as exc:
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        print(f"autotune: error: {msg}", file=sys.stderr)
-        return 2
+    debug = bool(os.environ.get("AUTOTUNE_DEBUG"))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            code = args.func(args)
+        except AutotuneError as exc:
+            where = ""
+            if isinstance(exc, AnalysisError) and getattr(args, "problem", None):
+                where = f"{args.problem}: "  # an analysis that cannot answer for this problem's loop: name the file
+            print(f"autotune: error: {where}{one_line(exc)}", file=sys.stderr)
+            return EXIT_INPUT
+        except OSError as exc:  # output files (input files are read by load_problem, which names them)
+            where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+            print(f"autotune: error: {where}{exc.strerror or one_line(exc)}", file=sys.stderr)
+            return EXIT_INPUT
+        except KeyboardInterrupt:
+            print("autotune: error: interrupted", file=sys.stderr)
+            return 130
+        except (Exception, RecursionError, MemoryError) as exc:  # noqa: BLE001 - a bug: one line, never a traceback
+            if debug:
+                raise
+            msg = "out of memory" if isinstance(exc, MemoryError) else one_line(exc)
+            print(f"autotune: error: internal error in {args.command}: {type(exc).__name__}: {msg[:300]} "
+                  "(please report)", file=sys.stderr)
+            return EXIT_INTERNAL
+    for line in warning_lines(caught):
+        print(line, file=sys.stderr)
+    return code
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -27,3 +27,7 @@ class ProblemFileError(AutotuneError, ValueError):
 
 class AnalysisError(AutotuneError, ArithmeticError):
     """An analysis cannot give a trustworthy answer for this system."""
+
+
+class AccuracyWarning(UserWarning):
+    """A number is less accurate than its method's target; the message says by how much."""

@@ -165,7 +165,7 @@ delay_s = 0.5
         (["analyze", "{delayed}", "--kp", "1", "--ki", "1", "--wplane", "{tmp}/w.png"], "Matignon"),
         (["frobnicate"], "invalid choice"),
         (["analyze", TABLE1, "--ki", "1"], "--kp"),
-        (["analyze", TABLE1, "--kp", "one", "--ki", "1"], "invalid float"),
+        (["analyze", TABLE1, "--kp", "one", "--ki", "1"], "argument --kp: expected a number"),
         (["sbl", TABLE1, "--lam", "3"], "lam"),
         ([], "required"),
     ],
@@ -210,7 +210,7 @@ def test_simulate_and_relay_commands(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "autotune.cli", "simulate", "problems/dc_motor_table1.toml",
                            "--kp", "1", "--ki", "1", "--dt", "-1", "--out", str(out)], capture_output=True, text=True,
                           cwd=ROOT)
-    assert proc.returncode == 2 and proc.stderr.startswith("autotune: error:") and "dt_s" in proc.stderr
+    assert proc.returncode == 2 and proc.stderr.startswith("autotune: error:") and "argument --dt" in proc.stderr
 
 
 def test_tune_and_solvers_commands():

@@ -466,7 +466,7 @@ def test_improper_loop_is_refused_by_margins():
     "text,word",
     [
         ("1/(s+", "end of input"),
-        ("s^s", "expected num"),
+        ("s^s", "expected a number"),
         ("(s+1)^0.5", "fractional"),
         ("exp(0.3s)", "advance"),
         ("", "empty"),
@@ -476,7 +476,7 @@ def test_improper_loop_is_refused_by_margins():
         ("1/0", "division by zero"),
         ("(s+1", r"expected '\)'"),
         ("s+1)", "unexpected"),
-        ("1/(1 - exp(-s))", "expected num"),
+        ("1/(1 - exp(-s))", "delayed system"),  # exp(-s) is exp(-1 s)
         ("1/(s + exp(-0.1 s))", "delayed system"),
     ],
 )

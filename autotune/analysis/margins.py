@@ -116,6 +116,12 @@ def _representable(x: np.ndarray, what: str, notes: list[str]) -> np.ndarray:
 
 def gain_crossovers(n0: QuasiPolynomial, d0: QuasiPolynomial, notes: list[str] | None = None) -> np.ndarray:
     """All w > 0 with ``|N0(jw)| = |D0(jw)|`` (delay-free parts)."""
+    if n0.is_zero:
+        return np.empty(0)
+    # divide both by the geometric mean of their largest coefficients: |N0|^2 and |D0|^2 are built
+    # from squared coefficients, which underflow for a tiny gain (1e-200) and lose every crossover
+    c = math.sqrt(max(abs(t.coef) for t in n0.terms)) * math.sqrt(max(abs(t.coef) for t in d0.terms))
+    n0, d0 = (QuasiPolynomial.from_terms((t.coef / c, t.order, t.delay_s) for t in x.terms) for x in (n0, d0))
     (an, pn), _ = cross_parts(n0, n0)
     (ad, pd), _ = cross_parts(d0, d0)
     x = positive_log_roots(an + [-c for c in ad], pn + pd)

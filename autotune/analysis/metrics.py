@@ -10,15 +10,18 @@
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import quad
+from scipy.integrate import IntegrationWarning, quad
 
 from autotune.analysis.frequency import analysis_band
+from autotune.errors import AccuracyWarning, AnalysisError
 from autotune.analysis.timeresp import TimeResponse, _signals
 from autotune.models.controllers import FOPID
 from autotune.models.fractional_tf import FractionalTF
+from autotune.models.quasipolynomial import QuasiPolynomial
 
 
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(12)
@@ -36,18 +39,28 @@ def ise_parseval(plant: FractionalTF, controller: FOPID, which: str = "setpoint"
     loop = c_tf.series(plant)
     sig = _signals(c_tf, plant, which)
     num, q = sig.e, loop.den + loop.num
+    if num.is_zero:  # the error is identically zero (e.g. the load response of a zero plant)
+        return 0.0
+    # scale numerator and denominator to unit largest coefficient: a tiny plant gain (1e-300) must not
+    # underflow the integrand; the exact factor is put back at the end (it may round to 0: ISE < 1e-308)
+    c_num, c_q = max(abs(t.coef) for t in num.terms), max(abs(t.coef) for t in q.terms)
+    factor = (c_num / c_q) ** 2
+    num, q = (QuasiPolynomial.from_terms((t.coef / c, t.order, t.delay_s) for t in x.terms) for x, c in
+              ((num, c_num), (q, c_q)))
 
     def g(x):
         w = np.exp(x)
         with np.errstate(all="ignore"):
             e = num.at_jw(w) / (1j * w * q.at_jw(w))
-        return np.abs(e) ** 2 * w
+            return np.abs(e) ** 2 * w
 
     lo, hi = analysis_band(num.without_delay(), q.without_delay(), extra=[1.0])
-    x_lo, x_hi = math.log(lo) - 10.0, math.log(hi) + 10.0
+    if not (1e-250 < lo and hi < 1e250):  # exp(+-10) beyond and the squares must stay representable
+        raise AnalysisError(f"ISE ({which}) by Parseval: the loop has a corner frequency near "
+                            f"{lo if lo <= 1e-250 else hi:.3g} rad/s, outside the range double precision can integrate")
     # power-law slopes of the integrand at both ends (log-log), from two points a decade apart
-    k_lo = (math.log(g(x_lo + 2.3)) - math.log(g(x_lo))) / 2.3
-    k_hi = (math.log(g(x_hi)) - math.log(g(x_hi - 2.3))) / 2.3
+    x_lo, k_lo = _tail_slope(g, math.log(lo), -1.0, which)
+    x_hi, k_hi = _tail_slope(g, math.log(hi), +1.0, which)
     if k_lo <= 1e-9 or k_hi >= -1e-9:
         return math.inf
     tails = g(x_lo) / k_lo - g(x_hi) / k_hi
@@ -68,15 +81,51 @@ def ise_parseval(plant: FractionalTF, controller: FOPID, which: str = "setpoint"
             whole = np.concatenate([left[bad], right[bad]])
         else:
             total += float(np.sum(halves[bad]))
-        return (total + tails) / math.pi
+        return factor * (total + tails) / math.pi
     pts = np.unique(np.log(np.concatenate([[lo * 1e-3, hi * 1e3], np.geomspace(lo, hi, 12)])))
     pts = np.clip(pts, x_lo, x_hi)
-    total = 0.0
+    # absolute target from a cheap estimate: a panel where the integrand is negligible need not
+    # reach 1e-13 of itself (that is what made quad warn about round-off on delayed loops)
+    rough = abs(ise_parseval(plant, controller, which, fast=True)) / max(factor, 1e-300) * math.pi
+    total, err, flagged = 0.0, 0.0, False
     for a, b in zip(np.concatenate([[x_lo], pts]), np.concatenate([pts, [x_hi]])):
         if b > a:
-            val, _ = quad(g, a, b, epsabs=0.0, epsrel=1e-13, limit=400)
-            total += val
-    return (total + tails) / math.pi
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", IntegrationWarning)
+                out = quad(g, a, b, epsabs=1e-14 * rough, epsrel=1e-13, limit=400, full_output=1)
+            total += out[0]
+            err += out[1]
+            flagged |= len(out) > 3  # quad's message: its error estimate is not trustworthy
+    value = (total + tails) / math.pi
+    if not math.isfinite(value):
+        raise AnalysisError(f"ISE ({which}) by Parseval: the quadrature gave {value} (the error spectrum "
+                            "over/underflows in double precision)")
+    if flagged or err > 1e-10 * abs(total):
+        warnings.warn(f"ise_{which} by Parseval is certified to {err / max(abs(total), 1e-300):.1g} relative "
+                      f"(quadrature error estimate {err / math.pi:.2g}), not the 1e-12 target", AccuracyWarning,
+                      stacklevel=2)
+    return factor * value
+
+
+def _tail_slope(g, x_edge: float, side: float, which: str) -> tuple[float, float]:
+    """``(x, k)``: a point beyond the band edge (``side`` -1 low, +1 high) and the log-log slope of g there.
+
+    Ten e-folds beyond the edge when the integrand is representable there; closer (down to the
+    edge) when it over/underflows, provided the slope is the same over the last two decades
+    (a power law); otherwise an AnalysisError, never a log of 0 or a NaN slope.
+    """
+    for ext in (10.0, 5.0, 2.5, 1.0, 0.0):
+        x = x_edge + side * ext
+        xs = (x, x - side * 2.3, x - side * 4.6)
+        vals = [float(g(v)) for v in xs]
+        if not all(math.isfinite(v) and v > 0 for v in vals):
+            continue
+        k = side * (math.log(vals[0]) - math.log(vals[1])) / 2.3
+        k_inner = side * (math.log(vals[1]) - math.log(vals[2])) / 2.3
+        if ext == 10.0 or abs(k - k_inner) <= 1e-3 * max(1.0, abs(k)):
+            return x, k
+    raise AnalysisError(f"ISE ({which}) by Parseval: the error spectrum is not representable in double precision "
+                        f"near w = {math.exp(x_edge):.3g} rad/s (over/underflow), so its tail cannot be bounded")
 
 
 def _gl_panels(g, a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -32,6 +32,15 @@ def _number(value, path: str) -> float:
     return float(value)
 
 
+def _integer(value, path: str) -> int:
+    """A TOML integer (``1.5`` or ``1.0`` is an error, never truncated)."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        _fail(path, f"expected an integer, got {type(value).__name__} {value!r}")
+    if value < 0:
+        _fail(path, f"must be >= 0, got {value}")
+    return value
+
+
 def _table(value, path: str) -> dict:
     if not isinstance(value, dict):
         _fail(path, f"expected a table, got {type(value).__name__}")
@@ -99,6 +108,8 @@ def parse_plant(table: dict, path: str = "plant") -> tuple[FractionalTF, str]:
                 g = g.series(FractionalTF.from_terms([(1.0, 0)], [(1.0, 0)], delay))
             src = "DC motor from J, b, K, R, L"
         g.require_proper("plant")
+        if g.num.is_zero:
+            raise ModelError("the plant is zero (every numerator coefficient is 0): there is no loop to analyse")
     except ProblemFileError:
         raise
     except ModelError as exc:
@@ -198,7 +209,7 @@ def load_problem_dict(data: dict, source: str = "<dict>") -> Problem:
         r = _table(data["relay"], "relay")
         _unknown(r, {"high", "low", "switch_on", "switch_off", "noise_std", "bias", "t_final_s", "sample_time_s",
                      "seed"}, "relay")
-        relay = tuple((k, _number(v, f"relay.{k}")) for k, v in r.items())
+        relay = tuple((k, _integer(v, f"relay.{k}") if k == "seed" else _number(v, f"relay.{k}")) for k, v in r.items())
     horizon = 20.0
     if "evaluation" in data:
         ev = _table(data["evaluation"], "evaluation")
@@ -216,6 +227,11 @@ def load_problem(path) -> Problem:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ProblemFileError(f"{p}: no such problem file") from None
+    except IsADirectoryError:
+        raise ProblemFileError(f"{p}: is a directory, not a problem file") from None
+    except UnicodeDecodeError as exc:
+        raise ProblemFileError(f"{p}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start}); "
+                               "problem files are UTF-8 TOML") from None
     except OSError as exc:
         raise ProblemFileError(f"{p}: cannot read ({exc.strerror})") from None
     try:

@@ -7,11 +7,17 @@ Grammar (whitespace free; ``*`` optional between factors)::
     unary   := ("+" | "-")? power
     power   := primary ("^" | "**") number      # real power of s, integer power of (...)
              | primary
-    primary := number | "s" | "(" expr ")" | "exp(" "-"? number "*"? "s" ")"
+    primary := number | "s" | "(" expr ")" | "exp(" "-"? number? "*"? "s" ")"
 
 Examples: ``"1.01/(0.0021025 s^2 + 1.367 s + 1)"``, ``"1/(0.8 s^2.2 + 0.5 s^0.9 + 1)"``,
 ``"2 exp(-0.5 s)/((s+1)(0.1s+1))"``. ``1.367s`` is ``1.367 * s`` (FOMCONpy reads it
 as an exponent).
+
+The work is bounded before it is done: at most ``MAX_LENGTH`` characters, parentheses
+nested at most ``MAX_DEPTH`` deep (checked before recursing, so no RecursionError),
+integer powers ``(...)^n`` with ``n <= MAX_POWER``, and at most ``MAX_TERMS`` terms in a
+numerator or denominator (a product's term count is bounded before it is multiplied out).
+Beyond a limit: a :class:`~autotune.errors.ParseError` naming it.
 """
 
 from __future__ import annotations
@@ -22,9 +28,23 @@ from autotune.errors import ModelError, ParseError
 from autotune.models.fractional_tf import FractionalTF
 from autotune.models.quasipolynomial import QuasiPolynomial
 
+#: Longest accepted string (characters).
+MAX_LENGTH = 20_000
+#: Deepest accepted nesting of parentheses.
+MAX_DEPTH = 100
+#: Largest integer power of a parenthesised factor.
+MAX_POWER = 200
+#: Most terms in a numerator or denominator (after merging equal orders and delays).
+MAX_TERMS = 1000
+
 _TOKEN = re.compile(
     r"\s*(?:(?P<num>(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)|(?P<exp>exp\b)|(?P<s>s\b|s(?=[\^*/+\-()\s]|$))|(?P<op>\*\*|[-+*/^()]))"
 )
+
+
+def _show(text: str, width: int = 60) -> str:
+    """``repr`` of the input, shortened for a one-line message."""
+    return repr(text) if len(text) <= width else repr(text[: width - 3] + "...") + f" ({len(text)} characters)"
 
 
 def _tokens(text: str) -> list[tuple[str, str, int]]:
@@ -33,7 +53,7 @@ def _tokens(text: str) -> list[tuple[str, str, int]]:
     while pos < len(text):
         m = _TOKEN.match(text, pos)
         if not m or m.end() == pos:
-            raise ParseError(f"cannot read {text!r} at position {pos}: {text[pos:pos + 10]!r}")
+            raise ParseError(f"cannot read {_show(text)} at position {pos}: {text[pos:pos + 10]!r}")
         kind = m.lastgroup
         out.append((kind, m.group(kind), m.start(kind)))
         pos = m.end()
@@ -43,9 +63,26 @@ def _tokens(text: str) -> list[tuple[str, str, int]]:
 
 class _Parser:
     def __init__(self, text: str):
-        self.text = text
+        self.text = _show(text)
         self.toks = _tokens(text)
         self.i = 0
+        self.depth = 0
+
+    def _check_size(self, tf: FractionalTF, pos: int) -> FractionalTF:
+        n = max(len(tf.num.terms), len(tf.den.terms))
+        if n > MAX_TERMS:
+            raise ParseError(f"in {self.text} at position {pos}: the expression expands to {n} terms "
+                             f"(at most {MAX_TERMS} in a numerator or denominator)")
+        return tf
+
+    def _product(self, a: FractionalTF, b: FractionalTF, pos: int, divide: bool = False) -> FractionalTF:
+        """``a * b`` (or ``a / b``), refused before multiplying out when the result could exceed MAX_TERMS**2 / 2."""
+        bn, bd = (b.den, b.num) if divide else (b.num, b.den)
+        bound = max(len(a.num.terms) * len(bn.terms), len(a.den.terms) * len(bd.terms))
+        if bound > MAX_TERMS * MAX_TERMS // 2:
+            raise ParseError(f"in {self.text} at position {pos}: the product would expand to up to {bound} terms "
+                             f"(at most {MAX_TERMS} in a numerator or denominator)")
+        return self._check_size(a / b if divide else a * b, pos)
 
     def peek(self):
         return self.toks[self.i]
@@ -53,9 +90,9 @@ class _Parser:
     def take(self, value: str | None = None, kind: str | None = None):
         tok = self.toks[self.i]
         if (value is not None and tok[1] != value) or (kind is not None and tok[0] != kind):
-            want = repr(value) if value is not None else kind
+            want = repr(value) if value is not None else {"num": "a number", "s": "s"}.get(kind, kind)
             got = "end of input" if tok[0] == "end" else repr(tok[1])
-            raise ParseError(f"in {self.text!r} at position {tok[2]}: expected {want}, got {got}")
+            raise ParseError(f"in {self.text} at position {tok[2]}: expected {want}, got {got}")
         self.i += 1
         return tok
 
@@ -65,15 +102,19 @@ class _Parser:
         tf = self.expr()
         if self.peek()[0] != "end":
             tok = self.peek()
-            raise ParseError(f"in {self.text!r} at position {tok[2]}: unexpected {tok[1]!r}")
+            raise ParseError(f"in {self.text} at position {tok[2]}: unexpected {tok[1]!r}")
         return tf
 
     def expr(self) -> FractionalTF:
         tf = self.term()
         while self.peek()[1] in ("+", "-"):
-            op = self.take()[1]
+            op, pos = self.take()[1:]
             rhs = self.term()
-            tf = tf + rhs if op == "+" else tf - rhs
+            bound = len(tf.num.terms) * len(rhs.den.terms) + len(rhs.num.terms) * len(tf.den.terms)
+            if bound > MAX_TERMS * MAX_TERMS // 2 or len(tf.den.terms) * len(rhs.den.terms) > MAX_TERMS * MAX_TERMS // 2:
+                raise ParseError(f"in {self.text} at position {pos}: the sum would expand to too many terms "
+                                 f"(at most {MAX_TERMS} in a numerator or denominator)")
+            tf = self._check_size(tf + rhs if op == "+" else tf - rhs, pos)
         return tf
 
     def _starts_factor(self) -> bool:
@@ -83,18 +124,18 @@ class _Parser:
     def term(self) -> FractionalTF:
         tf = self.unary()
         while True:
-            value = self.peek()[1]
+            _, value, pos = self.peek()
             if value in ("*", "/"):
                 self.take()
                 rhs = self.unary()
                 if value == "*":
-                    tf = tf * rhs
+                    tf = self._product(tf, rhs, pos)
                 else:
                     if rhs.num.is_zero:
-                        raise ParseError(f"in {self.text!r}: division by zero")
-                    tf = tf / rhs
+                        raise ParseError(f"in {self.text} at position {pos}: division by zero")
+                    tf = self._product(tf, rhs, pos, divide=True)
             elif self._starts_factor():
-                tf = tf * self.unary()
+                tf = self._product(tf, self.unary(), pos)
             else:
                 return tf
 
@@ -126,12 +167,14 @@ class _Parser:
                 return FractionalTF(QuasiPolynomial.from_terms([(1.0, p)]), QuasiPolynomial.constant(1.0))
             if not float(p).is_integer() or p < 0:
                 raise ParseError(
-                    f"in {self.text!r} at position {start[2]}: only s may have a fractional or negative power; "
+                    f"in {self.text} at position {start[2]}: only s may have a fractional or negative power; "
                     f"(...)^{p:g} is not a quasi-polynomial"
                 )
+            if p > MAX_POWER:
+                raise ParseError(f"in {self.text} at position {start[2]}: power {p:g} exceeds the limit {MAX_POWER}")
             out = FractionalTF.gain(1.0)
             for _ in range(int(p)):
-                out = out * base
+                out = self._product(out, base, start[2])
             return out
         return base
 
@@ -150,33 +193,39 @@ class _Parser:
             if self.peek()[1] == "-":
                 self.take()
                 neg = True
-            tau = float(self.take(kind="num")[1])
+            tau = 1.0 if self.peek()[0] == "s" else float(self.take(kind="num")[1])  # exp(-s): tau = 1
             if self.peek()[1] == "*":
                 self.take()
             self.take(kind="s")
             self.take(")")
             if not neg and tau != 0:
-                raise ParseError(f"in {self.text!r} at position {pos}: exp(+{tau:g} s) is a time advance, not a delay")
+                raise ParseError(f"in {self.text} at position {pos}: exp(+{tau:g} s) is a time advance, not a delay")
             return FractionalTF(QuasiPolynomial.from_terms([(1.0, 0.0, tau)]), QuasiPolynomial.constant(1.0))
         if value == "(":
+            if self.depth >= MAX_DEPTH:  # checked before recursing: bounded stack, never a RecursionError
+                raise ParseError(f"in {self.text} at position {pos}: parentheses nested deeper than {MAX_DEPTH} levels")
             self.take()
+            self.depth += 1
             tf = self.expr()
+            self.depth -= 1
             self.take(")")
             return tf
         got = "end of input" if kind == "end" else repr(value)
-        raise ParseError(f"in {self.text!r} at position {pos}: expected a number, s, exp(...) or '(', got {got}")
+        raise ParseError(f"in {self.text} at position {pos}: expected a number, s, exp(...) or '(', got {got}")
 
 
 def parse_tf(text: str) -> FractionalTF:
     """Parse a transfer-function string into an exact :class:`FractionalTF`."""
     if not isinstance(text, str):
         raise ParseError(f"expected a string, got {type(text).__name__}")
+    if len(text) > MAX_LENGTH:
+        raise ParseError(f"{_show(text)}: longer than {MAX_LENGTH} characters")
     try:
         tf = _Parser(text).parse()
     except ParseError:
         raise
     except ModelError as exc:
-        raise ParseError(f"in {text!r}: {exc}") from None
+        raise ParseError(f"in {_show(text)}: {exc}") from None
     if tf.den.has_delay:
-        raise ParseError(f"in {text!r}: a delay in the denominator is not a plant (write it in the numerator)")
+        raise ParseError(f"in {_show(text)}: a delay in the denominator is not a plant (write it in the numerator)")
     return tf
