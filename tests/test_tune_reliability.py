@@ -49,22 +49,33 @@ def corner_ise(kp, ki):
 
 
 # ---------------------------------------------------------------- fixed parameters
+FIXED = {  # name: (controller box, free parameters, the closed-form optimum of ISE over the box)
+    "lam": (dict(lam=(1.0, 1.0)), ("kp", "ki"), (2.0, 4.0)),
+    "kp+lam": (dict(kp=(1.0, 1.0), lam=(1.0, 1.0)), ("ki",), (1.0, 4.0)),
+}
+
+
+@pytest.mark.parametrize("fixed", sorted(FIXED))
 @pytest.mark.parametrize("solver", names())
-def test_fixed_parameter_stays_fixed_for_every_adapter(solver):
-    """lam = [1, 1] in an FO-PI box: lam stays exactly 1, the solver sees only (kp, ki), and a claimed
-    success is the PI corner optimum (2, 4), ISE = 5/24 by the closed form (not a stored number)."""
+def test_fixed_parameter_stays_fixed_for_every_adapter(solver, fixed):
+    """Equal bounds fix a parameter: it stays exactly at its value, the solver sees only the free ones,
+    and a claimed success is the box corner of the PI ISE closed form (ISE decreases in both gains).
+    Before: span 1, so kp moved in [1, 2] and lam in [1, 2]."""
     if not _installed(solver):
         pytest.skip(f"{solver} not installed")
-    p = problem(family="fopi", lam=(1.0, 1.0))
-    assert compile_problem(p).names == ("kp", "ki")
+    box, free, (kp_opt, ki_opt) = FIXED[fixed]
+    p = problem(family="fopi", **box)
+    assert compile_problem(p).names == free
     r = tune(p, solver, options=BUDGET)
-    assert r.controller.lam == 1.0, (solver, r.controller)
+    c = r.controller
+    assert c.lam == 1.0 and (c.kp == 1.0 or "kp" in free), (solver, c)
     assert r.feasible and math.isfinite(r.objective)
-    assert r.objective == pytest.approx(corner_ise(r.controller.kp, r.controller.ki), rel=1e-9)
+    assert r.objective == pytest.approx(corner_ise(c.kp, c.ki), rel=1e-9)
     if r.status == Status.SUCCESS:
         tol = 2e-2 if "global" in get_solver(solver).capabilities else 1e-3
-        assert r.objective == pytest.approx(5 / 24, rel=tol), (solver, r.controller)
-    assert not any(a.startswith("lam") for a in r.at_bound + r.runaway)
+        assert r.objective == pytest.approx(corner_ise(kp_opt, ki_opt), rel=tol), (solver, c)
+    fixed_names = {"kp", "ki", "lam"} - set(free)
+    assert not any(a.split()[0].rstrip(":") in fixed_names for a in r.at_bound + r.runaway), r.at_bound
 
 
 def test_fixed_order_near_two_stays_inside_the_order_range():

@@ -109,7 +109,8 @@ def _objective_weights(terms) -> list[tuple[str, float]]:
 class _Surrogate:
     """One cvxpy problem in the unit-box gains v = (u_kp, u_ki), parameterised by the iterate (DPP)."""
 
-    def __init__(self, cp, method: str, n_freq: int, n_cuts: int, kp_max_u: float | None, ise: bool):
+    def __init__(self, cp, method: str, n_freq: int, n_cuts: int, kp_max_u: float | None, ise: bool,
+                 pinned: tuple[int, ...] = ()):
         self.cp, self.method = cp, method
         v = cp.Variable(2)
         self.v = v
@@ -126,6 +127,8 @@ class _Surrogate:
                 cp.abs(v - self.center) <= self.delta, self.cut_a @ v <= self.cut_b]
         if kp_max_u is not None:
             cons.append(v[0] <= kp_max_u)
+        for j in pinned:   # a fixed gain: its coordinate stays 0
+            cons.append(v[j] == 0.0)
         if ise:   # sum a_w / ell_w^2 as sum (sqrt(a_w) s_w)^2 with s_w >= 1/ell_w (one small cone each)
             s = cp.Variable(n_freq)
             cons.append(cp.inv_pos(ell) <= s)
@@ -198,15 +201,25 @@ class _Run:
     def __init__(self, solver: CvxpySCP, cp, problem: PlainProblem, c: Counted, options: Options):
         spec, freq = problem.extras["spec"], problem.extras["frequency"]
         names = tuple(spec["names"])
-        if set(names) - {"kp", "ki", "lam"} or "kp" not in names or "ki" not in names:
+        fixed = dict(spec["fixed"])
+        if set(names) - {"kp", "ki", "lam"} or any(k not in names and k not in fixed for k in ("kp", "ki")):
             raise ValueError(f"parameters {names}: only kp, ki (and lam) are handled")
         self.solver, self.cp, self.p, self.c, self.o = solver, cp, problem, c, options
         self.names = names
-        self.ikp, self.iki = names.index("kp"), names.index("ki")
+        # a gain fixed by equal bounds is not a variable of the plain problem: its unit coordinate in the
+        # surrogate is pinned to 0 and its physical value is the fixed one (span 0)
+        self.ikp = names.index("kp") if "kp" in names else None
+        self.iki = names.index("ki") if "ki" in names else None
         self.ilam = names.index("lam") if "lam" in names else None
         self.lo, self.hi = np.asarray(spec["lo"], float), np.asarray(spec["hi"], float)
-        self.span = np.where(self.hi > self.lo, self.hi - self.lo, 1.0)
-        self.lam_fixed = float(spec["fixed"].get("lam", 1.0))
+        self.span = self.hi - self.lo
+        self.lam_fixed = float(fixed.get("lam", 1.0))
+
+        def gain_box(name, i):
+            return (float(fixed[name]), 0.0) if i is None else (float(self.lo[i]), float(self.span[i]))
+
+        (self.kp_lo, self.kp_span), (self.ki_lo, self.ki_span) = gain_box("kp", self.ikp), gain_box("ki", self.iki)
+        pinned = tuple(j for j, i in enumerate((self.ikp, self.iki)) if i is None)
         w, G = np.asarray(freq["w_rad_s"], float), np.asarray(freq["G_jw"], complex)
         keep = np.unique(np.r_[np.arange(0, len(w), max(1, math.ceil(len(w) / _MAX_FREQ))), len(w) - 1])
         self.w, self.G = w[keep], G[keep]
@@ -217,10 +230,11 @@ class _Run:
         kp_max = min((b - 2 * backoff * sc for m, op, b, sc in spec["constraints"]
                       if m == "u_peak_setpoint" and op == "<="), default=None)
         kp_max_u = None
-        if kp_max is not None:
-            kp_max_u = float(np.clip((kp_max - self.lo[self.ikp]) / self.span[self.ikp], 0.0, 1.0))
+        if kp_max is not None and self.kp_span > 0:
+            kp_max_u = float(np.clip((kp_max - self.kp_lo) / self.kp_span, 0.0, 1.0))
         self.n_cuts = problem.n_constraints
-        self.sur = _Surrogate(cp, solver.method, len(self.w), max(self.n_cuts, 1), kp_max_u, bool(self.channels))
+        self.sur = _Surrogate(cp, solver.method, len(self.w), max(self.n_cuts, 1), kp_max_u, bool(self.channels),
+                              pinned)
         # trapezoidal weights in ln w for int f dw = int f w dln(w)
         lw = np.log(self.w)
         tw = np.zeros_like(lw)
@@ -233,7 +247,10 @@ class _Run:
     # ---------------------------------------------------------------- helpers
     def full(self, v: np.ndarray, lam_u: float | None) -> np.ndarray:
         x = np.zeros(self.p.n)
-        x[self.ikp], x[self.iki] = v
+        if self.ikp is not None:
+            x[self.ikp] = v[0]
+        if self.iki is not None:
+            x[self.iki] = v[1]
         if self.ilam is not None:
             x[self.ilam] = lam_u
         return np.clip(x, self.p.lb, self.p.ub)
@@ -250,16 +267,16 @@ class _Run:
 
     def set_iterate(self, v: np.ndarray, lam: float, g: np.ndarray, cuts: dict, delta: float):
         """Linearise |1 + L| at v (unit-box gains) for this lam; anchor the cutting planes at v."""
-        kp = self.lo[self.ikp] + v[0] * self.span[self.ikp]
-        ki = self.lo[self.iki] + v[1] * self.span[self.iki]
+        kp = self.kp_lo + v[0] * self.kp_span
+        ki = self.ki_lo + v[1] * self.ki_span
         A = self.G                                                     # dL/dKp
         B = self.w ** (-lam) * np.exp(-0.5j * lam * math.pi) * self.G   # dL/dKi
         zk = 1.0 + kp * A + ki * B
-        zc = 1.0 + self.lo[self.ikp] * A + self.lo[self.iki] * B        # z at v = 0
+        zc = 1.0 + self.kp_lo * A + self.ki_lo * B                      # z at v = 0
         a2 = np.abs(zk) ** 2
         self.sur.c0.value = np.real(np.conj(zk) * zc) / a2
-        self.sur.C.value = np.column_stack([np.real(np.conj(zk) * A * self.span[self.ikp]) / a2,
-                                            np.real(np.conj(zk) * B * self.span[self.iki]) / a2])
+        self.sur.C.value = np.column_stack([np.real(np.conj(zk) * A * self.kp_span) / a2,
+                                            np.real(np.conj(zk) * B * self.ki_span) / a2])
         # where the iterate is already inside the circle (a start the exact g accepts may be: the
         # circle is conservative), ask only that |1 + L| does not shrink there: v_k stays feasible
         L = zk - 1.0
@@ -394,7 +411,7 @@ class _Run:
 
     # -------------------------------------------------------------- lam search
     def execute(self, x0: np.ndarray) -> SolverResult:
-        v0 = np.array([x0[self.ikp], x0[self.iki]])
+        v0 = np.array([0.0 if i is None else x0[i] for i in (self.ikp, self.iki)])
         runs: dict[float, tuple] = {}
         best: list = [None]   # (key, v, lam_u, f, status)
 
