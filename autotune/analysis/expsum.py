@@ -40,9 +40,9 @@ LOG_W_MAX = math.log(1e300)
 #: Work limits, each checked before the work it bounds.
 MAX_TERMS = 5000  # terms of one generalized polynomial, after merging equal powers
 MAX_ROUND_ELEMENTS = 2_000_000  # terms x cells evaluated in one grid round (about 16 MB per array)
-MAX_CELLS = 1_000_000  # cells examined over all grid rounds
+MAX_GRID_ELEMENTS = 20_000_000  # terms x cells over all grid rounds (about 1 s)
 MAX_ROUNDS = 60  # halvings of the initial cells
-MAX_RECURSION_EVALS = 20_000_000  # term evaluations in the derivative recursion (about 20 s)
+MAX_RECURSION_EVALS = 10_000_000  # term evaluations in the derivative recursion (about 3 s)
 
 #: |h| below this many units of rounding (times the term magnitudes) is indistinguishable from 0.
 _NOISE_ULPS = 8.0
@@ -165,12 +165,16 @@ def _certified_grid_roots(c: list[float], p: list[float], per_decade: int = 8, r
     left, right = x[:-1], x[1:]
     brackets = []
     examined = 0
-    noise_cells = (np.empty(0), np.empty(0))
+    stuck: list[tuple[np.ndarray, np.ndarray]] = []  # cells left unsplit: rounding noise, or too narrow to split
+    resolved = False
     for _ in range(rounds):
         k = left.size
-        if k * n_terms > MAX_ROUND_ELEMENTS or examined + k > MAX_CELLS:  # checked before allocating
+        if k == 0:
+            resolved = True
             break
-        examined += k
+        if k * n_terms > MAX_ROUND_ELEMENTS or examined + k * n_terms > MAX_GRID_ELEMENTS:  # before allocating
+            break
+        examined += k * n_terms
         mid = 0.5 * (left + right)
         r = 0.5 * (right - left)
         e_mid = log_abs[:, None] + q[:, None] * mid[None, :]
@@ -195,37 +199,51 @@ def _certified_grid_roots(c: list[float], p: list[float], per_decade: int = 8, r
         keep = mono & ~free
         brackets.extend(zip(left[keep], right[keep]))
         todo = ~(free | mono)
-        if not todo.any():
-            break
-        noisy = todo & (np.abs(h0) <= noise0)
-        noise_cells = (left[noisy], right[noisy])
+        # splitting cannot help a narrow cell where h is rounding noise, nor one at the float resolution
+        halt = todo & (((np.abs(h0) <= noise0) & (r < NOISE_SPAN)) | (r <= 64 * eps * (1.0 + np.abs(mid))))
+        if halt.any():
+            stuck.append((left[halt], right[halt]))
+        todo &= ~halt
         m = mid[todo]
         left, right = np.concatenate([left[todo], m]), np.concatenate([m, right[todo]])
-    else:
-        todo = np.ones(1, bool)
-    if todo.any():
-        _raise_if_noise_band(*noise_cells)
+    if stuck:
+        _raise_if_noise_band(np.concatenate([a for a, _ in stuck]), np.concatenate([b for _, b in stuck]))
+    if not resolved or stuck:
         return None
+    if not brackets:
+        return []
+    ends = np.array(brackets)
+    fa, fb = _scaled_many(log_abs, sgn, q, ends[:, 0]), _scaled_many(log_abs, sgn, q, ends[:, 1])
     qs, las = list(q), list(log_abs)
-    out = []
-    for a, b in brackets:
-        fa, fb = _scaled(c, las, qs, a), _scaled(c, las, qs, b)
-        if fa == 0.0 or fb == 0.0:
-            out.append(a if fa == 0.0 else b)
-        elif (fa < 0) != (fb < 0):
-            out.append(_brent(lambda t: _scaled(c, las, qs, t), a, b, 1e-15))
-    return sorted(set(out))
+    out = list(ends[fa == 0.0, 0]) + list(ends[(fb == 0.0) & (fa != 0.0), 1])
+    for a, b in ends[(fa != 0.0) & (fb != 0.0) & (np.signbit(fa) != np.signbit(fb))]:
+        out.append(_brent(lambda t: _scaled(c, las, qs, t), float(a), float(b), 1e-15))
+    return sorted(set(float(v) for v in out))
+
+
+def _scaled_many(log_abs: np.ndarray, sgn: np.ndarray, q: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """:func:`_scaled` at many points (only the signs and zeros are used), in chunks of bounded size."""
+    out = np.empty(x.size)
+    step = max(MAX_ROUND_ELEMENTS // q.size, 1)
+    for i in range(0, x.size, step):
+        xi = x[i:i + step]
+        star = np.argmax(log_abs[:, None] + q[:, None] * xi[None, :], axis=0)
+        e = (log_abs[:, None] - log_abs[star][None, :]) + (q[:, None] - q[star][None, :]) * xi[None, :]
+        out[i:i + step] = (sgn[:, None] * np.exp(e)).sum(axis=0)
+    return out
 
 
 def _raise_if_noise_band(left: np.ndarray, right: np.ndarray) -> None:
-    """AnalysisError if the unresolved cells where h is rounding noise span a band wider than NOISE_SPAN."""
-    if left.size == 0:
-        return
+    """AnalysisError if the cells where h is rounding noise form a band at least NOISE_SPAN wide.
+
+    Cells less than NOISE_SPAN apart belong to one band. A double root leaves a band of
+    about ``sqrt(eps)`` (left to the recursion); a multiplied-out ``(w - 1)^30`` one of ~1.5.
+    """
     order = np.argsort(left)
     lo, hi = left[order], right[order]
     start, reach = lo[0], hi[0]
     for a, b in zip(lo[1:], hi[1:]):
-        if a > reach:  # a gap: a new band
+        if a - reach >= NOISE_SPAN:  # a gap: the band so far is complete
             if reach - start >= NOISE_SPAN:
                 break
             start = a
