@@ -24,9 +24,19 @@ from scipy.optimize import minimize_scalar
 
 from autotune.analysis.frequency import analysis_band
 from autotune.analysis.stability import closed_loop_stability
-from autotune.errors import ModelError
+from autotune.errors import AnalysisError, ModelError
 from autotune.models.controllers import FOPID, loop
 from autotune.models.fractional_tf import FractionalTF
+
+
+#: Size limits, each checked before the allocation or the work it bounds.
+MIN_RESOLUTION = 2  # pixels per side of the cell raster
+MAX_RESOLUTION = 3000  # 9e6 pixels, about 500 MB at the peak of labelling
+RASTER_BYTES_PER_PIXEL = 56  # measured peak of stability_region (masks, labels, distance map): ~50
+MAX_PER_DECADE = 10_000  # boundary-curve samples per decade of w
+MAX_CURVE_SAMPLES = 2_000_000  # boundary-curve samples in all (16 MB per array)
+MAX_RASTER_STEPS = 50_000_000  # pixels visited drawing the curves into the raster (a few seconds)
+MAX_CELLS = 2000  # cells of one window, each labelled by an exact stability test
 
 
 @dataclass(frozen=True)
@@ -84,14 +94,30 @@ def complex_root_boundary(plant: FractionalTF, lam: float, w_rad_s, tester: Test
     return kp, ki
 
 
+def _int_arg(name: str, value, lo: int, hi: int, why: str = "") -> int:
+    """``value`` as an int in ``[lo, hi]`` (integral floats allowed), else a ModelError naming ``name``."""
+    ok = not isinstance(value, bool) and isinstance(value, (int, float, np.integer, np.floating))
+    if ok and math.isfinite(value) and float(value).is_integer() and lo <= value <= hi:
+        return int(value)
+    if ok and math.isfinite(value) and float(value).is_integer() and value > hi and why:
+        raise ModelError(why)
+    raise ModelError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
+
+
 def _frequency_samples(plant: FractionalTF, per_decade: int = 200) -> np.ndarray:
+    per_decade = _int_arg("per_decade", per_decade, 2, MAX_PER_DECADE)
     lo, hi = analysis_band(plant.num.without_delay(), plant.den, extra=[1.0])
     lo, hi = min(lo, 1e-4), max(hi, 1e4)
-    w = np.logspace(math.log10(lo), math.log10(hi), int(per_decade * math.log10(hi / lo)))
+    n = int(per_decade * math.log10(hi / lo))
     delays = plant.num.delays()
-    if delays and delays[-1] > 0:  # resolve the delay's phase roll up to 1e3 / tau
+    n_delay = 20000 if delays and delays[-1] > 0 else 0
+    if n + n_delay > MAX_CURVE_SAMPLES:  # the band spans every break frequency: at most ~620 decades
+        raise ModelError(f"per_decade {per_decade}: the boundary curve over {math.log10(hi / lo):.0f} decades of w "
+                         f"needs {n + n_delay} samples; the limit is {MAX_CURVE_SAMPLES}")
+    w = np.logspace(math.log10(lo), math.log10(hi), n)
+    if n_delay:  # resolve the delay's phase roll up to 1e3 / tau
         tau = delays[-1]
-        w = np.union1d(w, np.linspace(w[0], 1e3 / tau, 20000))
+        w = np.union1d(w, np.linspace(w[0], 1e3 / tau, n_delay))
     return w
 
 
@@ -245,12 +271,10 @@ def boundary_distance(curves, plant, lam, tester, kp: float, ki: float) -> float
     return best
 
 
-def _rasterize(barrier: np.ndarray, u: np.ndarray, v: np.ndarray) -> None:
-    """Mark the pixels a polyline (pixel coordinates) passes, each segment clipped to the raster."""
-    n_rows, n_cols = barrier.shape
+def _clip(u: np.ndarray, v: np.ndarray, n_rows: int, n_cols: int) -> tuple[np.ndarray, np.ndarray]:
+    """Liang-Barsky clip of every segment of a polyline to [-1, n] x [-1, n]: parameters (t0, t1)."""
     ua, ub, va, vb = u[:-1], u[1:], v[:-1], v[1:]
     du, dv = ub - ua, vb - va
-    # Liang-Barsky clip of every segment to [-1, n] x [-1, n]
     t0, t1 = np.zeros_like(du), np.ones_like(du)
     with np.errstate(divide="ignore", invalid="ignore"):
         for p_, q_ in ((-du, ua + 1), (du, n_cols - ua), (-dv, va + 1), (dv, n_rows - va)):
@@ -258,6 +282,15 @@ def _rasterize(barrier: np.ndarray, u: np.ndarray, v: np.ndarray) -> None:
             t0 = np.where(p_ < 0, np.maximum(t0, r), t0)
             t1 = np.where(p_ > 0, np.minimum(t1, r), t1)
             t1 = np.where((p_ == 0) & (q_ < 0), -1.0, t1)
+    return t0, t1
+
+
+def _rasterize(barrier: np.ndarray, u: np.ndarray, v: np.ndarray) -> None:
+    """Mark the pixels a polyline (pixel coordinates) passes, each segment clipped to the raster."""
+    n_rows, n_cols = barrier.shape
+    ua, va = u[:-1], v[:-1]
+    du, dv = np.diff(u), np.diff(v)
+    t0, t1 = _clip(u, v, n_rows, n_cols)
     for j in np.nonzero(t1 >= t0)[0]:
         length = max(abs(du[j]), abs(dv[j])) * (t1[j] - t0[j])
         t = np.linspace(t0[j], t1[j], int(math.ceil(length * 2)) + 2)
@@ -275,6 +308,41 @@ def _polyline(c: BoundaryCurve, kp_range, ki_range) -> tuple[np.ndarray, np.ndar
     return kp, ki
 
 
+def _resolution(resolution) -> int:
+    """The raster side, checked against MIN/MAX_RESOLUTION before anything is allocated."""
+    n = resolution
+    big = None
+    if not isinstance(n, bool) and isinstance(n, (int, float, np.integer, np.floating)) and math.isfinite(n) and n > MAX_RESOLUTION:
+        gb = float(n) ** 2 * RASTER_BYTES_PER_PIXEL / 1e9
+        size = f"{gb:.3g} GB" if gb >= 1 else f"{gb * 1e3:.3g} MB"
+        big = (f"resolution {n:g}: a {n:g} x {n:g} raster ({float(n) ** 2:.4g} pixels) needs about {size} at "
+               f"{RASTER_BYTES_PER_PIXEL} bytes per pixel; the limit is {MAX_RESOLUTION} x {MAX_RESOLUTION} "
+               f"({MAX_RESOLUTION ** 2:.4g} pixels)")
+    return _int_arg("resolution", n, MIN_RESOLUTION, MAX_RESOLUTION, big or "")
+
+
+def _deepest_pixels(depth: np.ndarray, labels: np.ndarray, count: int) -> list[tuple[int, int]]:
+    """(row, col) of each cell's deepest pixel, the first in row-major order on ties: one pass, not one per cell."""
+    if count == 0:
+        return []
+    top = np.zeros(count + 1)
+    top[1:] = ndimage.maximum(depth, labels, np.arange(1, count + 1))
+    flat = labels.ravel()
+    at_top = np.nonzero((flat > 0) & (depth.ravel() == top[flat]))[0]
+    _, first = np.unique(flat[at_top], return_index=True)
+    rows, cols = np.unravel_index(at_top[first], labels.shape)
+    return list(zip(rows.tolist(), cols.tolist()))
+
+
+def _raster_steps(u: np.ndarray, v: np.ndarray, n: int) -> int:
+    """Pixels :func:`_rasterize` visits for this polyline (segments clipped to the raster), without drawing."""
+    t0, t1 = _clip(u, v, n, n)
+    du, dv = np.diff(u), np.diff(v)
+    hit = t1 >= t0
+    length = np.maximum(np.abs(du), np.abs(dv))[hit] * (t1 - t0)[hit]
+    return int(np.sum(np.ceil(length * 2) + 2))
+
+
 def stability_region(
     plant: FractionalTF,
     lam: float,
@@ -287,6 +355,8 @@ def stability_region(
 
     With ``spec`` the GM and PM tester boundaries are added and a cell is inside when its
     test point is stable and meets both margins (exact margins, all crossings).
+    ``resolution`` (pixels per side) must be an integer in [MIN_RESOLUTION, MAX_RESOLUTION];
+    the curve drawing and the number of cells (one exact test each) are capped as well.
     """
     lam = _validate_lam(lam)
     try:
@@ -296,24 +366,36 @@ def stability_region(
         raise ModelError(f"window must be two (low, high) pairs, got kp {kp_range!r}, ki {ki_range!r}") from None
     if not (k1 > k0 and i1 > i0) or not all(map(math.isfinite, (k0, k1, i0, i1))):
         raise ModelError(f"window must be finite and increasing, got kp {kp_range}, ki {ki_range}")
+    n = _resolution(resolution)
     testers = (Tester(),) + (spec.testers() if spec else ())
     curves = tuple((t, boundary_curves(plant, lam, t)) for t in testers)
-    n = int(resolution)
-    barrier = np.zeros((n, n), dtype=bool)
+    polylines = []
+    steps = 0
     for _, cs in curves:
         for c in cs:
             kp, ki = _polyline(c, (k0, k1), (i0, i1))
-            _rasterize(barrier, (kp - k0) / (k1 - k0) * (n - 1), (ki - i0) / (i1 - i0) * (n - 1))
+            u, v = (kp - k0) / (k1 - k0) * (n - 1), (ki - i0) / (i1 - i0) * (n - 1)
+            polylines.append((u, v))
+            steps += _raster_steps(u, v, n)
+    if steps > MAX_RASTER_STEPS:  # before drawing
+        raise AnalysisError(f"drawing the boundary curves at resolution {n} visits {steps} pixels; the limit is "
+                            f"{MAX_RASTER_STEPS} (lower resolution)")
+    barrier = np.zeros((n, n), dtype=bool)
+    for u, v in polylines:
+        _rasterize(barrier, u, v)
     labels, count = ndimage.label(~barrier)
-    labels = labels - 1  # barrier pixels become -1, cells 0..count-1
+    if count > MAX_CELLS:  # each cell costs an exact stability test
+        raise AnalysisError(f"the boundaries cut the window into {count} cells at resolution {n}; the limit is "
+                            f"{MAX_CELLS} (each is labelled by an exact test): narrow the window or lower resolution")
     depth = ndimage.distance_transform_edt(np.pad(~barrier, 1))[1:-1, 1:-1]
     kp_axis, ki_axis = np.linspace(k0, k1, n), np.linspace(i0, i1, n)
+    deepest = _deepest_pixels(depth, labels, count)
+    area = np.bincount(labels.ravel(), minlength=count + 1)[1:] / labels.size
+    labels = labels - 1  # barrier pixels become -1, cells 0..count-1
     cells = []
-    for idx in range(count):
-        mask = labels == idx
-        r, c = np.unravel_index(np.where(mask, depth, -1).argmax(), mask.shape)
+    for idx, (r, c) in enumerate(deepest):
         kp, ki = float(kp_axis[c]), float(ki_axis[r])
         inside, rhp = _point_test(plant, lam, spec, kp, ki)
-        cells.append(Cell(idx, inside, rhp, (kp, ki), float(mask.mean())))
+        cells.append(Cell(idx, inside, rhp, (kp, ki), float(area[idx])))
     labels.setflags(write=False)
     return StabilityRegion(plant, lam, spec, curves, (k0, k1), (i0, i1), labels, tuple(cells))
