@@ -36,6 +36,40 @@ def talbot(F: Callable[[np.ndarray], np.ndarray], t_s, n_nodes: int = 32) -> np.
     return (r[:, 0] / M) * (first + terms.sum(axis=1))
 
 
+def talbot_nodes(x_s: np.ndarray, n_nodes: int = 32) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes ``s`` and complex weights ``w`` (both ``len(x) x n_nodes``) of the fixed Talbot rule:
+    ``f(x) = Re sum_k w_k F(s_k)`` for every x > 0 (the same rule as :func:`talbot`)."""
+    x = np.asarray(x_s, dtype=float)
+    M = int(n_nodes)
+    k = np.arange(1, M)
+    theta = k * math.pi / M
+    cot = np.cos(theta) / np.sin(theta)
+    sigma = theta + (theta * cot - 1.0) * cot
+    r = (2.0 * M / (5.0 * x))[:, None]
+    s = np.empty((x.size, M), dtype=complex)
+    w = np.empty((x.size, M), dtype=complex)
+    s[:, :1] = r
+    w[:, :1] = 0.5 * np.exp(r * x[:, None])
+    s[:, 1:] = r * theta[None, :] * (cot[None, :] + 1j)
+    w[:, 1:] = np.exp(x[:, None] * s[:, 1:]) * (1.0 + 1j * sigma[None, :])
+    return s, w * (r / M)
+
+
+def talbot_encloses(p: np.ndarray, x_max_s: float, n_nodes: int, margin: float = 0.7) -> bool:
+    """Whether every point p lies inside the Talbot contour of every ``x <= x_max_s`` (the contour
+    ``r theta (cot theta + j)``, ``r = 2M/(5x)``, shrinks as x grows), with p scaled by ``1/margin``."""
+    p = np.asarray(p, dtype=complex).ravel()
+    if p.size == 0:
+        return True
+    u = p / margin * (5.0 * x_max_s / (2.0 * n_nodes))
+    theta = np.abs(u.imag)
+    if np.any(theta >= math.pi):
+        return False
+    with np.errstate(divide="ignore", invalid="ignore"):
+        edge = np.where(theta > 0, theta / np.tan(theta), 1.0)
+    return bool(np.all(u.real < edge))
+
+
 def invert_with_poles(F, t_s, poles, residues, n_nodes: int = 32, step_value: float | None = None) -> np.ndarray:
     """Inverse transform of F with its known simple poles (and a step ``c/s``) taken out exactly.
 

@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from autotune.analysis.invlap import de_hoog, invert_with_poles
-from autotune.analysis.poles import closed_loop_poles
+from autotune.analysis.invlap import de_hoog, invert_with_poles, talbot_encloses, talbot_nodes
+from autotune.analysis.poles import closed_loop_poles, dq_ds
 from autotune.errors import AnalysisError, ModelError
 from autotune.models.controllers import FOPID
 from autotune.models.fractional_tf import FractionalTF
@@ -140,63 +140,243 @@ def reference_response(
                         None, est, tuple(notes))
 
 
+#: a kink ``(t - j tau)^beta`` left inside the de Hoog rest must be at least this smooth (measured
+#: on e^{-s}/(s+1)^(beta+1) over 0..6 s: de Hoog errs 2e-4 at beta = 1, 1e-7 at 2, 5e-11 at 4, 3e-13 at 5)
+SMOOTH_KINK = 5.0
+#: the other candidate split (fewer explicit terms, so less polynomial growth for the rest to cancel
+#: when the loop integrates); of the two, the split with the smaller self-check is kept
+SMOOTH_KINK_LOW = 3.0
+#: at most this many method-of-steps terms (each one inversion over the grid)
+MAX_STEP_TERMS = 64
+#: Talbot rows evaluated at once (a few MB per array)
+_CHUNK = 2048
+#: de Hoog rules: the answer, and the independent check (a different period and depth)
+_DH_MAIN, _DH_CHECK = (1.0, 50), (1.5, 50)
+#: the relative accuracy both rules reach at best (measured ~1e-12 of the largest piece), added to
+#: the estimate: two rules can agree more closely than either is right
+_REL_FLOOR = 1e-12
+
+
+def _evaluator(*qps: QuasiPolynomial):
+    """Values of several delay-free quasi-polynomials at s, sharing ``log s`` and the powers."""
+    orders = sorted({t.order for qp in qps for t in qp.terms if t.order != 0.0})
+
+    def ev(s):
+        with np.errstate(all="ignore"):
+            log_s = np.log(s)
+            pw = {a: np.exp(a * log_s) for a in orders}
+        out = []
+        for qp in qps:
+            v = np.zeros(s.shape, dtype=complex)
+            for t in qp.terms:
+                v = v + (t.coef * pw[t.order] if t.order != 0.0 else t.coef)
+            out.append(v)
+        return out
+
+    return ev
+
+
 def _reference_delayed(loop: FractionalTF, q: QuasiPolynomial, sig: _Signals, which: str, t: np.ndarray,
                        signals) -> TimeResponse:
-    """Dead time tau in the loop ``L = N0 e^{-s tau} / D``: one step of the method of steps in s,
+    """Dead time tau in the loop ``L = N0 e^{-s tau} / D``: the method of steps in s. With
+    ``z = e^{-s tau}``, ``num = A0 + A1 z``, ``R = A1 D - A0 N0``, ``P = R/(s D^2)``, ``W = -N0/D``:
 
-        num/(s Q) = A0/(s D) + e^{-s tau} (A1 D - A0 N0)/(s D Q),   num = A0 + A1 e^{-s tau},
+        num/(s Q) = A0/(s D) + sum_{j=1..J} z^j P W^(j-1) + z^(J+1) P W^J D/Q.
 
-    so the open-loop part before the loop closes (with its kink at t = tau) is inverted
-    delay-free (Talbot; its singularities are D's and lie inside the contour), and the rest,
-    shifted by tau, by de Hoog's Bromwich-line method (|e^{-s tau}| <= 1 there). Later kinks
-    (t = 2 tau, 3 tau, ...) are smoother; they limit the accuracy near them (``error_estimate``).
+    Term j is delay-free and starts at ``t = j tau`` like ``(t - j tau)^beta_j``, ``beta_j =
+    beta_1 + (j - 1) rho`` (rho: relative degree of L; small for fractional-order plants, so their
+    kinks stay rough for many multiples of tau). Every term up to the first whose successors are all
+    smooth (``beta >= SMOOTH_KINK``, or ``SMOOTH_KINK_LOW``: the split with the smaller self-check),
+    or up to the horizon, is inverted on its own (Talbot; open-loop poles the contour does not
+    enclose are subtracted exactly); the smooth rest, if the horizon reaches it,
+    by de Hoog on the Bromwich line (this needs a stable loop). When the horizon ends first the sum
+    is finite and exact: no closed-loop inversion at all (an unstable loop is fine).
+    ``error_estimate``: each piece against a second rule (Talbot with M = 24, de Hoog with another
+    period), twice their disagreement summed over the pieces, plus 1e-12 of the largest
+    piece (the rules' floor). Checked against closed forms next to every kink.
     """
-    from autotune.analysis.invlap import talbot
     from autotune.analysis.stability import closed_loop_stability
 
-    if not closed_loop_stability(loop).stable:
-        raise AnalysisError("the reference mode with dead time needs a stable closed loop (the Bromwich line "
-                            "must lie right of every pole); use method='stepping'")
     delays = loop.num.delays()
-    if len(delays) != 1:
+    if len(delays) != 1 or loop.den.has_delay:
         raise AnalysisError("the reference mode handles one dead time in the loop")
     tau = delays[0]
-    n0 = loop.num.shift(delay_s=-tau)
-    d = loop.den
+    n0, d = loop.num.shift(delay_s=-tau), loop.den
+    rho = d.degree - n0.degree
+    horizon = float(t[-1])
+    dt = float(t[1] - t[0]) if t.size > 1 else horizon
+    tol_x = 1e-9 * dt                       # a sample this close to a kink is on it
+    n_kinks = int(math.floor((horizon + tol_x) / tau))     # kinks j tau (j >= 1) within the horizon
+    open_loop = closed_loop_poles(d).s if len(d.terms) > 1 else np.empty(0, complex)
+    ol_stable = bool(np.all(open_loop.real <= 0.0))
     out = {name: np.full(t.shape, np.nan) for name in ("y", "e", "u")}
-    est = 0.0
-    pos = t > 0
-    late = t > tau * (1 + 1e-12)
+    est, n_terms_used, rest_used, subtracted = 0.0, 0, False, False
     for name in signals:
         num = getattr(sig, name)
         a0 = _undelayed(num)
         a1 = QuasiPolynomial(tuple(term for term in num.terms if term.delay_s > 0)).shift(delay_s=-tau)
         if any(term.delay_s > 0 for term in a1.terms):
             raise AnalysisError("the reference mode handles one dead time in the loop")
+        r_qp = a1 * d - a0 * n0
         vals = np.zeros(t.shape)
+        absum = np.zeros(t.shape)
+        sig_est = 0.0
         if not a0.is_zero:
-            vals[pos] += talbot(lambda s, a0=a0: a0(s) / (s * d(s)), t[pos])
-            if t[0] == 0.0:
-                vals[0] = _initial_value(a0, _undelayed(q))
-        rest = a1 * d - a0 * n0
-        if not rest.is_zero and np.any(late):
-            def F(s, rest=rest):
-                return rest(s) / (s * d(s) * q(s))
+            ev0 = _evaluator(a0, d)
 
-            tl = t[late] - tau
-            # a short period and many terms resolve the kinks best (measured: 3e-8 next to t = 2 tau)
-            vals[late] += de_hoog(F, tl, period_scale=1.0, n_terms=50)
-            sub = tl[:: max(tl.size // 40, 1)]
-            est = max(est, float(np.max(np.abs(de_hoog(F, sub, period_scale=1.0, n_terms=40)
-                                                - de_hoog(F, sub, period_scale=1.0, n_terms=50)))))
-        out[name] = vals
+            def F0(s, ev0=ev0):
+                a, dd = ev0(s)
+                return a / (s * dd)
+
+            f, sig_est, sub = _invert_term(F0, t, tol_x, _initial_value(a0, d), open_loop, 1, d)
+            vals += f
+            absum += np.abs(f)
+            subtracted |= sub
+        if r_qp.is_zero:
+            out[name] = vals
+            est = max(est, sig_est + _REL_FLOOR * float(np.max(absum)))
+            continue
+        beta1 = 2.0 * d.degree - r_qp.degree
+        # candidate splits: the rest's kinks at least SMOOTH_KINK smooth, or only SMOOTH_KINK_LOW (fewer
+        # terms: less polynomial growth to cancel when the loop has an integral action); the one whose
+        # self-check is smaller is kept
+        cands = sorted({min(_terms_for(beta1, rho, s_k, n_kinks), n_kinks) for s_k in (SMOOTH_KINK_LOW, SMOOTH_KINK)})
+        if cands[-1] > MAX_STEP_TERMS:
+            raise AnalysisError(
+                f"the method of steps needs {cands[-1]} terms for dead time {tau:g} s over {horizon:g} s (the loop's "
+                f"relative degree is {rho:g}); at most {MAX_STEP_TERMS}: use method='stepping'")
+        evr = _evaluator(r_qp, n0, d)
+        lead = _lead(r_qp) / _lead(d) ** 2
+        best = None
+        parts, part_est = [], []
+        for j in range(1, cands[-1] + 1):
+            beta = beta1 + (j - 1) * rho
+            jump = lead * (-_lead(n0) / _lead(d)) ** (j - 1) if abs(beta) < 1e-12 else 0.0
+
+            def Fj(s, j=j):
+                rr, nn, dd = evr(s)
+                return rr / (s * dd * dd) * (-nn / dd) ** (j - 1)
+
+            f, ej, sub = _invert_term(Fj, t - j * tau, tol_x, jump, open_loop, j + 1, d)
+            parts.append(f)
+            part_est.append(ej)
+            subtracted |= sub
+        for n_terms in cands:
+            v = vals + sum(parts[:n_terms], np.zeros(t.shape))
+            ab = absum + sum((np.abs(p) for p in parts[:n_terms]), np.zeros(t.shape))
+            e_c = sig_est + sum(part_est[:n_terms])
+            x_rest = t - (n_terms + 1) * tau
+            late = x_rest > tol_x
+            if np.any(late):
+                if not closed_loop_stability(loop).stable:
+                    raise AnalysisError("the reference mode with dead time needs a stable closed loop beyond "
+                                        f"t = {(n_terms + 1) * tau:g} s (the Bromwich line must lie right of every "
+                                        "pole); use method='stepping'")
+                if not ol_stable:
+                    raise AnalysisError("the reference mode with dead time needs the open-loop poles in Re s <= 0 "
+                                        f"beyond t = {(n_terms + 1) * tau:g} s; use method='stepping'")
+
+                def Frest(s, J=n_terms):
+                    rr, nn, dd = evr(s)
+                    return rr / (s * dd * dd) * (-nn / dd) ** J * dd / q(s)
+
+                f = de_hoog(Frest, x_rest[late], *_DH_MAIN)
+                chk = de_hoog(Frest, x_rest[late], *_DH_CHECK)
+                v[late] += f
+                ab[late] += np.abs(f)
+                e_c += 2.0 * float(np.max(np.abs(f - chk)))
+            e_c += _REL_FLOOR * float(np.max(ab))
+            if best is None or e_c < best[0]:
+                best = (e_c, v, n_terms, bool(np.any(late)))
+        sig_est, out[name], n_terms, rest = best
+        est = max(est, sig_est)
+        n_terms_used = max(n_terms_used, n_terms)
+        rest_used |= rest
+    if not all(np.all(np.isfinite(out[name])) for name in signals):
+        raise AnalysisError("the reference inversion with dead time overflowed; use method='stepping'")
     r = np.full(t.shape, sig.r_value)
-    notes = ["dead time: de Hoog inversion after one method-of-steps split; kinks at t = 2 tau, 3 tau, ... "
-             "limit the accuracy next to them"]
+    notes = [f"dead time: method of steps, {n_terms_used} delayed term(s) inverted delay-free"
+             + ("; the smooth rest by de Hoog" if rest_used else "; the sum is finite on this horizon (exact)")]
+    if subtracted:
+        notes.append("open-loop poles outside the Talbot contour were subtracted exactly")
     if est > 1e-8:
         notes.append(f"inverse Laplace self-check disagrees by {est:.2g}: treat with care")
     return TimeResponse(t, r, out["y"], out["u"], out["e"], which,
-                        "reference (Talbot before the loop closes, de Hoog after: dead time)", None, est, tuple(notes))
+                        "reference (method of steps: delay-free inversions, dead time exact)", None, est, tuple(notes))
+
+
+def _terms_for(beta1: float, rho: float, smooth: float, n_kinks: int) -> int:
+    """The fewest explicit terms J whose rest has kinks ``beta_j = beta1 + (j - 1) rho >= smooth``
+    (j >= J + 2); a biproper loop (rho = 0) never smooths out: every kink in the horizon."""
+    if rho <= 1e-12:
+        return n_kinks
+    return max(int(math.ceil((smooth - beta1) / rho - 1.0 - 1e-9)), 0)
+
+
+def _lead(qp: QuasiPolynomial) -> float:
+    return sum(t.coef for t in qp.terms if t.order == qp.degree)
+
+
+def _invert_term(F, x: np.ndarray, tol_x: float, jump: float, open_loop: np.ndarray, order: int,
+                 d: QuasiPolynomial) -> tuple[np.ndarray, float, bool]:
+    """``f(x)`` of a delay-free transform F (0 for x < 0, its right limit ``jump`` at x = 0) on the
+    samples x, an estimate of its error (twice the largest disagreement of Talbot M = 32 with M = 24
+    on a subsample), and whether poles were subtracted. Open-loop poles (zeros of d, poles of F of
+    order <= ``order``) that the M = 24 contour does not enclose (oscillatory or unstable modes,
+    long times) are taken out exactly: their principal parts from contour integrals on small circles
+    (64-point trapezoid, error ~ 0.4^64), added back as ``c_k x^(k-1) e^(p x)/(k-1)!``."""
+    out = np.zeros(x.shape)
+    out[np.abs(x) <= tol_x] = jump
+    pos = x > tol_x
+    if not np.any(pos):
+        return out, 0.0, False
+    xp = x[pos]
+    x_max = float(xp.max())
+    outside = [p for p in open_loop if not talbot_encloses(np.array([p]), x_max, 24)]
+    parts = []
+    for p in outside:
+        others = [abs(p - o) for o in open_loop if o != p]
+        cut = abs(p.imag) if p.real < 0 else abs(p)
+        radius = 0.4 * min(others + [cut, abs(p)])
+        scale = sum(abs(term.coef) * abs(p) ** term.order for term in d.terms)
+        if abs(complex(dq_ds(d, np.array([p]))[0])) * radius < 1e-6 * scale:
+            raise AnalysisError(f"a repeated open-loop pole near {p:.4g} outside the inversion contour: the reference "
+                                "mode with dead time cannot take this loop; use method='stepping'")
+        phi = 2 * math.pi * np.arange(64) / 64
+        z = radius * np.exp(1j * phi)
+        fv = F(p + z)
+        parts.append((p, np.array([np.mean(fv * z**k) for k in range(1, order + 1)])))
+
+    def rem(s):
+        v = F(s)
+        for p, c in parts:
+            for k, ck in enumerate(c, start=1):
+                v = v - ck / (s - p) ** k
+        return v
+
+    vals = np.empty(xp.shape)
+    for lo in range(0, xp.size, _CHUNK):
+        vals[lo:lo + _CHUNK] = _talbot_rows(rem, xp[lo:lo + _CHUNK], 32)
+    # the check rule on a subsample (every octave's start, and evenly spaced samples)
+    sub = np.unique(np.concatenate([np.linspace(0, xp.size - 1, 64).astype(int),
+                                    np.minimum(2 ** np.arange(int(math.log2(xp.size)) + 1) - 1, xp.size - 1)]))
+    err = float(np.max(np.abs(vals[sub] - _talbot_rows(rem, xp[sub], 24))))
+    if parts:
+        modal = np.zeros(xp.shape, dtype=complex)
+        for p, c in parts:
+            ep = np.exp(p * xp)
+            for k, ck in enumerate(c, start=1):
+                modal += ck * xp ** (k - 1) / math.factorial(k - 1) * ep
+        vals += modal.real
+    out[pos] = vals
+    return out, 2.0 * err, bool(parts)
+
+
+def _talbot_rows(F, x: np.ndarray, n_nodes: int) -> np.ndarray:
+    s, w = talbot_nodes(x, n_nodes)
+    with np.errstate(all="ignore"):
+        v = np.real(np.sum(w * F(s.ravel()).reshape(s.shape), axis=1))
+    return v
 
 
 def _undelayed(qp: QuasiPolynomial) -> QuasiPolynomial:

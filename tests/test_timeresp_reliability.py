@@ -1,0 +1,116 @@
+"""Reliability of the time responses (issue 7, classes 4, 5 and the step-count caps).
+
+Class 4: the reference response of fractional-order loops with dead time against the closed form
+of ``C(s) k e^{-s tau} / s^a`` in unity feedback, at samples right next to every kink, and its
+``error_estimate`` must bound the true error.
+
+The closed form: ``1/(1 + L) = sum_j (-L)^j`` with ``L = (Kp + Ki s^-lam) k e^{-s tau} s^-a``, and
+``L^j / s`` has the inverse ``sum_i binom(j, i) Kp^(j-i) Ki^i k^j x^p / Gamma(p + 1)``,
+``x = t - j tau``, ``p = j a + i lam``: a finite sum on [0, T] (no Mittag-Leffler function),
+summed in 50-digit arithmetic (mpmath).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+mp = pytest.importorskip("mpmath")
+
+from autotune.analysis.timeresp import reference_response  # noqa: E402
+from autotune.models import FOPID, FractionalTF  # noqa: E402
+
+
+def _power_sum(terms, tt, tau, dt, shift0):
+    """sum over (j, sign, coef, p) of sign coef x^p / Gamma(p+1), x = t - (j + shift0) tau (0 for x < 0);
+    a sample within 1e-9 dt of a kink is on it (the right limit), as the grid intends."""
+    out = []
+    for t in tt:
+        acc = mp.mpf(0)
+        for j, sign, coef, p in terms:
+            x = mp.mpf(t) - (j + shift0) * mp.mpf(tau)
+            if abs(x) <= 1e-9 * dt:
+                x = mp.mpf(0)
+            if x < 0:
+                continue
+            acc += sign * coef * (x**p if p else 1) / mp.gamma(p + 1)
+        out.append(float(acc))
+    return np.array(out)
+
+
+def closed_form(which, signal, a, tau, k, kp, ki, lam, tt, dt):
+    """y or u of the setpoint step, or y of the load step, by the finite power sums."""
+    mp.mp.dps = 50
+    j_max = int(max(tt) / tau) + 1
+    kp, ki, k = mp.mpf(kp), mp.mpf(ki), mp.mpf(k)
+    terms = []
+    if which == "setpoint" and signal == "y":      # y = sum_{j>=1} (-1)^(j+1) L^j / s
+        for j in range(1, j_max + 1):
+            for i in range(j + 1):
+                terms.append((j, (-1) ** (j + 1), mp.binomial(j, i) * kp ** (j - i) * ki**i * k**j, j * a + i * lam))
+        return _power_sum(terms, tt, tau, dt, 0)
+    if which == "setpoint" and signal == "u":      # u = sum_{j>=0} (-1)^j C L^j / s
+        for j in range(0, j_max + 1):
+            for i in range(j + 2):
+                terms.append((j, (-1) ** j, mp.binomial(j + 1, i) * kp ** (j + 1 - i) * ki**i * k**j, j * a + i * lam))
+        return _power_sum(terms, tt, tau, dt, 0)
+    if which == "load" and signal == "y":          # y = sum_{j>=0} (-1)^j G L^j / s, delay (j+1) tau
+        for j in range(0, j_max + 1):
+            for i in range(j + 1):
+                terms.append((j, (-1) ** j, mp.binomial(j, i) * kp ** (j - i) * ki**i * k ** (j + 1),
+                              (j + 1) * a + i * lam))
+        return _power_sum(terms, tt, tau, dt, 1)
+    raise ValueError(which)
+
+
+def _samples_next_to_kinks(t, tau, horizon, dt):
+    """Indices of the samples on and next to (1, 2, 3 steps either side of) every kink j tau, plus a sparse grid."""
+    idx = [np.arange(0, t.size, max(t.size // 60, 1))]
+    for j in range(1, int(horizon / tau) + 2):
+        c = int(round(j * tau / dt))
+        idx.append(np.arange(c - 3, c + 4))
+    idx = np.unique(np.concatenate(idx))
+    return idx[(idx >= 0) & (idx < t.size)]
+
+
+# (a, tau, k, kp, ki, lam, horizon): plants k e^{-s tau}/s^a, P and FO-PI control, stable loops
+LOOPS = [
+    (0.5, 1.0, 1.0, 0.5, 0.0, 1.0, 6.0),
+    (0.5, 1.0, 1.0, 0.5, 0.2, 0.8, 6.0),
+    (0.5, 1.0, 1.0, 0.5, 0.2, 0.8, 12.0),
+    (0.3, 0.7, 1.0, 0.5, 0.3, 0.9, 8.0),
+    (1.5, 0.5, 1.0, 0.3, 0.0, 1.0, 5.0),
+    (1.2, 0.4, 2.0, 0.2, 0.1, 0.6, 7.0),
+    (0.8, 0.3137, 0.7, 0.6, 0.25, 1.0, 4.0),   # the dead time is not a multiple of dt
+    (0.5, 2.0, 1.5, 0.3, 0.1, 0.5, 30.0),      # a long horizon (the rest by de Hoog)
+]
+
+
+@pytest.mark.parametrize("loop", LOOPS, ids=[f"a{x[0]}-tau{x[1]}-T{x[6]}-ki{x[4]}" for x in LOOPS])
+@pytest.mark.parametrize("which,signal", [("setpoint", "y"), ("setpoint", "u"), ("load", "y")])
+def test_fo_dead_time_reference_against_closed_form(loop, which, signal):
+    a, tau, k, kp, ki, lam, horizon = loop
+    dt = 1e-3
+    g = FractionalTF.from_terms([(k, 0)], [(1.0, a)], delay_s=tau)
+    r = reference_response(g, FOPID(kp, ki, lam), which, horizon, dt, signals=(signal,))
+    idx = _samples_next_to_kinks(r.t_s, tau, horizon, dt)
+    exact = closed_form(which, signal, a, tau, k, kp, ki, lam, r.t_s[idx], dt)
+    err = float(np.max(np.abs(getattr(r, signal)[idx] - exact)))
+    assert err <= r.error_estimate, (err, r.error_estimate)
+    # was up to 1e-3 next to the kinks (a = 0.3) with an estimate of 5e-7; now ~1e-11, up to 5e-8 where
+    # the integral action makes the method-of-steps terms grow polynomially (long horizons)
+    assert err < 1e-7, (err, r.error_estimate)
+    assert r.error_estimate < 5e-7, r.error_estimate   # and the bound is not vacuous
+
+
+def test_fo_dead_time_estimate_does_not_depend_on_the_horizon():
+    """The same loop over 6 s and over 12 s: the same samples agree, and each estimate bounds its error."""
+    g = FractionalTF.from_terms([(1.0, 0)], [(1.0, 0.5)], delay_s=1.0)
+    c = FOPID(0.5, 0.2, 0.8)
+    short = reference_response(g, c, "setpoint", 6.0, 1e-3, signals=("y",))
+    long = reference_response(g, c, "setpoint", 12.0, 1e-3, signals=("y",))
+    diff = float(np.max(np.abs(short.y - long.y[: short.y.size])))
+    assert diff <= short.error_estimate + long.error_estimate, (diff, short.error_estimate, long.error_estimate)
+    assert math.isfinite(short.error_estimate) and short.error_estimate < 1e-8
