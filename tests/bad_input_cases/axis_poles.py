@@ -59,6 +59,27 @@ def ref_stable(N, D, k, tol=1e-7):
     return bool(np.all(r.real < 0))
 
 
+def _stable_batch(N, D, ks, tol=1e-7) -> list:
+    """:func:`ref_stable` at many gains at once: eigenvalues of stacked companion matrices
+    (what np.roots computes), or np.roots one by one where the leading coefficient varies."""
+    N, D = np.asarray(N, float), np.asarray(D, float)
+    lead = np.nonzero(D != 0)[0][0]
+    if np.any(N[:lead + 1] != 0):
+        return [ref_stable(N, D, k, tol) for k in ks]
+    P = D[None, lead:] + np.asarray(ks)[:, None] * N[None, lead:]
+    deg = P.shape[1] - 1
+    if deg == 0:
+        return [True] * len(ks)
+    C = np.zeros((len(ks), deg, deg))
+    C[:, 0, :] = -P[:, 1:] / P[:, :1]
+    C[:, np.arange(1, deg), np.arange(deg - 1)] = 1.0
+    r = np.linalg.eigvals(C)
+    scale = np.maximum(1.0, np.abs(r).max(axis=1))
+    marginal = np.abs(r.real).min(axis=1) < tol * scale
+    stable = (r.real < 0).all(axis=1)
+    return [None if mg else bool(st) for mg, st in zip(marginal, stable)]
+
+
 def ref_rhp(N, D, k=1.0) -> int:
     return int(np.sum(roots_of(N, D, k).real > 0))
 
@@ -70,10 +91,11 @@ def ref_gain_ranges(N, D, k_lo=1e-4, k_hi=1e4, n=1500):
     of ``max Re`` of the roots of ``D + k N`` (no tolerance). An interval reaching a grid
     end is open there: its end is reported as 0 or inf.
     """
-    stable = lambda k: ref_stable(N, D, k)
     strict = lambda k: bool(np.max(roots_of(N, D, k).real) < 0)
     ks = np.geomspace(k_lo, k_hi, n)
-    pts = [(k, s) for k, s in ((k, stable(k)) for k in ks) if s is not None]
+    pts = [(k, s) for k, s in zip(ks, _stable_batch(N, D, ks)) if s is not None]
+    if not pts:  # marginal at every gain (e.g. 1/(s^2 + 1): D + k N even): never asymptotically stable
+        return []
     out, start = [], (0.0 if pts[0][1] else None)
     for (ka, sa), (kb, sb) in zip(pts, pts[1:]):
         if sa == sb:

@@ -1,0 +1,144 @@
+"""Loops with open-loop poles on the imaginary axis (issue 7, class 3), as properties.
+
+Random integer-order loops with one or two factors ``s^2 + w0^2`` in the denominator (and
+optionally an integrator), random numerators and gains. The reference is independent of
+the code under test: ``np.roots`` of ``D + k N`` on a dense log grid of k (1e-4..1e4),
+transitions bisected (``tests/bad_input_cases/axis_poles.py``). Checked:
+
+- ``stable_gain_ranges`` is the stable set of k; on a loop stable at k = 1,
+  ``gm_increase_db``/``gm_decrease_db`` are the ends of the interval that holds 1;
+- scaling L by every reported GM, or rotating it by every reported PM, puts a closed-loop
+  pole on the axis (at the gain crossover for the PM); no GM below 1e-8 (the artefact);
+- the stability count equals np.roots of ``D + N``; the notes name every axis pole;
+- Ms is the peak of ``|S|`` on a dense grid.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from autotune.analysis.margins import margins, stable_gain_ranges
+from autotune.analysis.stability import closed_loop_stability
+from autotune.models import FractionalTF
+from tests.bad_input_cases.axis_poles import (
+    axis_note,
+    axis_root_at,
+    poly_arrays,
+    ref_gain_ranges,
+    ref_rhp,
+    ref_stable,
+    same_ranges,
+)
+
+real_root = st.floats(min_value=-4.0, max_value=1.0, allow_nan=False).filter(lambda r: abs(r) > 0.05)
+
+
+@st.composite
+def axis_loops(draw):
+    """``(L, [w0...])``: a strictly proper integer-order loop with 1-2 undamped pairs."""
+    n_pairs = draw(st.integers(1, 2))
+    w0 = sorted(draw(st.lists(st.floats(0.2, 5.0), min_size=n_pairs, max_size=n_pairs)))
+    if n_pairs == 2 and w0[1] < 1.2 * w0[0]:
+        w0 = [w0[0], 1.5 * w0[0]]
+    den = np.array([1.0])
+    for w in w0:
+        den = np.polymul(den, [1.0, 0.0, w * w])
+    if draw(st.booleans()):
+        den = np.polymul(den, [1.0, 0.0])  # an integrator
+    den = np.polymul(den, np.atleast_1d(np.poly(draw(st.lists(real_root, max_size=2)))))
+    n_num = draw(st.integers(0, min(3, len(den) - 2)))
+    num = np.atleast_1d(np.poly(draw(st.lists(real_root, min_size=n_num, max_size=n_num)))) * 10 ** draw(st.floats(-1.0, 1.0))
+    L = FractionalTF.from_terms([(c, len(num) - 1 - i) for i, c in enumerate(num)],
+                                [(c, len(den) - 1 - i) for i, c in enumerate(den)])
+    return L, w0
+
+
+@settings(max_examples=200, deadline=None, derandomize=True, database=None)
+@given(axis_loops(), st.floats(-2.0, 2.0))
+def test_axis_pole_loops_against_np_roots(case, log_k):
+    L0, w0 = case
+    L = L0.series(FractionalTF.gain(10.0 ** log_k))  # a random gain
+    N, D = poly_arrays(L)
+    m = margins(L)
+    v = closed_loop_stability(L)
+    ref = ref_gain_ranges(N, D, n=600)
+
+    assert all(g > 1e-8 for g in m.gm_abs_all), (m.gm_abs_all, m.phase_crossovers_rad_s)
+    assert axis_note(m.notes, "pole", w0) and axis_note(v.notes, "pole", w0), (m.notes, v.notes)
+    ranges = stable_gain_ranges(L)
+    assert same_ranges(ranges, ref), (str(L), ranges, ref)
+    for g in m.gm_abs_all:
+        assert axis_root_at(N, D, g), (str(L), g)
+    for p, w in zip(m.pm_deg_all, m.gain_crossovers_rad_s):
+        assert axis_root_at(N, D, np.exp(-1j * np.deg2rad(p)), w), (str(L), p, w)
+
+    s1 = ref_stable(N, D, 1.0)
+    if s1 is not None:  # (a loop within 1e-7 of marginal is left to the interval check)
+        assert v.stable == s1 and v.rhp_poles == ref_rhp(N, D), (str(L), v)
+        if s1:
+            (lo, hi), = [r for r in ranges if r[0] < 1 < r[1]]
+            inc, dec = 10 ** (m.gm_increase_db / 20), 10 ** (m.gm_decrease_db / 20)
+            assert inc == hi or math.isclose(inc, hi, rel_tol=1e-9), (str(L), m.gm_increase_db, hi)
+            assert dec == lo or math.isclose(dec, lo, rel_tol=1e-9), (str(L), m.gm_decrease_db, lo)
+
+    # Ms is the peak of |S| on a dense grid (|S| = 0 at the axis poles)
+    w = np.unique(np.concatenate([np.geomspace(1e-3, 1e3, 20_000), [m.wms_rad_s] if m.wms_rad_s else []]))
+    w = w[np.isfinite(w)]
+    with np.errstate(all="ignore"):
+        s_grid = np.abs(1.0 / (1.0 + L.freqresp(w)))
+    s_grid = s_grid[np.isfinite(s_grid)]
+    if math.isfinite(m.ms):
+        assert s_grid.max() <= m.ms * (1 + 1e-9), (str(L), s_grid.max(), m.ms)
+        if m.wms_rad_s is not None and math.isfinite(m.wms_rad_s):
+            s_at = abs(1.0 / (1.0 + complex(L.freqresp(m.wms_rad_s))))
+            assert math.isclose(s_at, m.ms, rel_tol=1e-9), (s_at, m.ms)
+
+
+@pytest.mark.parametrize("text, w0", [
+    ("(s + 1)/(s (s^2 + 1))", [1.0]),
+    ("(2 s + 1)/(s (s^2 + 4)(s + 1))", [2.0]),
+    ("(s^2 + 0.4 s + 1)/((s^2 + 1)(s + 1)(0.3 s + 1)^2)", [1.0]),
+    ("(s^2 + s + 4)/(s (s^2 + 4)(0.1 s + 1)^2)", [2.0]),
+])
+def test_integrators_and_resonances_gain_sweep(text, w0):
+    """Named loops: the gain sweep on a finer grid (3000 gains) and the notes."""
+    L = FractionalTF.parse(text)
+    N, D = poly_arrays(L)
+    assert same_ranges(stable_gain_ranges(L), ref_gain_ranges(N, D, n=3000))
+    assert axis_note(margins(L).notes, "pole", w0)
+
+
+def test_no_axis_pole_no_note_and_same_margins_as_before():
+    """A loop without axis poles gets no axis note and keeps its crossovers (the seed loop)."""
+    from autotune.models import fopi, loop, table1_plant
+
+    m = margins(loop(fopi(2.5732, 1.45204, 1.2), table1_plant()))
+    assert not any("imaginary axis" in n for n in m.notes)
+    assert round(m.pm_deg, 3) == 95.827 and m.gm_db == math.inf
+
+
+def test_delayed_axis_pole_gain_range_against_pade():
+    """Dead time: stable gains of ``k (s + 0.5)/((s^2 + 1)(0.1 s + 1)) e^{-0.05 s}`` vs Pade(8) np.roots.
+
+    Without the delay every k > 0 is stable (Routh); the delay bounds k from above.
+    """
+    L = FractionalTF.parse("(s + 0.5)/((s^2 + 1)(0.1 s + 1)) exp(-0.05 s)")
+    ranges = stable_gain_ranges(L)
+    assert len(ranges) == 1 and ranges[0][0] == 0.0 and math.isfinite(ranges[0][1]), ranges
+    # e^{-sT} ~ P(s)/Q(s), Pade [8/8] in closed form: c_k = (2n-k)! n! / ((2n)! k! (n-k)!)
+    n, T = 8, 0.05
+    c = [math.factorial(2 * n - k) * math.factorial(n) / (math.factorial(2 * n) * math.factorial(k) * math.factorial(n - k))
+         for k in range(n + 1)]
+    P = np.array([c[k] * (-T) ** k for k in range(n, -1, -1)])
+    Qp = np.array([c[k] * T ** k for k in range(n, -1, -1)])
+    N0 = np.polymul([1.0, 0.5], P)
+    D0 = np.polymul(np.polymul([1.0, 0.0, 1.0], [0.1, 1.0]), Qp)
+    N0 = np.concatenate([np.zeros(len(D0) - len(N0)), N0])
+    ref = ref_gain_ranges(N0, D0, n=1500)
+    assert same_ranges(ranges, ref, rtol=1e-6), (ranges, ref)
+    assert axis_note(margins(L).notes, "pole", [1.0])
