@@ -64,6 +64,8 @@ class SearchStats:
     unbounded: list = field(default_factory=list)
     #: (f, u) of the best search point meeting every constraint with a finite objective
     best: tuple | None = None
+    #: the unit-box point of one design the search found unstable (its certificate is quick and exact)
+    unstable: np.ndarray | None = None
 
 
 def compile_problem(problem: Problem) -> PlainProblem:
@@ -113,6 +115,8 @@ def compile_problem(problem: Problem) -> PlainProblem:
         else:
             if not ev.stable:
                 out = (2.0 * worst[0] + 1.0, np.array([-dist] + [1.0] * len(scales) + [1.0]))
+                if stats.unstable is None:
+                    stats.unstable = np.asarray(u, dtype=float).copy()
             else:
                 stats.stable += 1
                 g = [float(np.clip((gi + b) / s, -1e3, 1e3)) for gi, b, s in zip(ev.g, backoff, scales)]
@@ -200,6 +204,7 @@ class TuningResult:
             "metrics_horizon_s": {"time_domain": self.horizon_s, "ise": math.inf},
             "stable": ev.stable, "feasible": ev.feasible, "max_violation": ev.max_violation,
             "active_constraints": list(self.active_constraints), "at_bound": list(self.at_bound),
+            "infeasible_reasons": list(ev.reasons),
             "runaway": list(self.runaway), "solver": self.solver, "status": self.status.value,
             "nfev": self.nfev, "wall_s": self.wall_s, "notes": list(self.notes),
         }
@@ -353,10 +358,12 @@ def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None =
                 run_from(_unit_point(problem, plain, found))
             else:
                 no_stable_why = why
-    if best is None and stats.best is not None:  # no answer certifiable: the best search point
-        u = stats.best[1]
-        consider(SolverResult(u, stats.best[0], Status.FAILURE, 0, 0.0, "best search point"),
-                 problem.design.controller(physical(u)))
+    # no solver answer could be certified: the best search point, else (when nothing stable was seen)
+    # one the search found unstable, so that a "no stabilising design" verdict still has its certificate
+    fallback = stats.best[1] if stats.best is not None else (stats.unstable if stats.stable == 0 else None)
+    if best is None and fallback is not None:
+        consider(SolverResult(fallback, math.nan, Status.FAILURE, 0, 0.0, "a search point"),
+                 problem.design.controller(physical(fallback)))
     if best is None:
         raise AnalysisError("no candidate design could be certified: " + "; ".join(cert_errors[:3]))
     _, r, c, ev, active = best
@@ -388,10 +395,11 @@ def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None =
         unknown = f", {len(stats.errors)} of them could not be analysed" if stats.errors else ""
         notes.append(f"no stabilising design in the box: none of the {stats.evaluations} designs evaluated was "
                      f"closed-loop stable{unknown}, and {no_stable_why}")
-    elif status == Status.SUCCESS and not ev.feasible:
-        status = Status.INFEASIBLE
-        notes.append("the solver reported success but the certificate finds the point infeasible: "
-                     + "; ".join(ev.reasons))
+    elif not ev.feasible:
+        if status == Status.SUCCESS:
+            status = Status.INFEASIBLE
+            notes.append("the solver reported success but the certificate finds the point infeasible")
+        notes.append("not feasible: " + "; ".join(ev.reasons))
     at, runaway = _bound_analysis(problem, c, ev)
     if runaway:
         notes.append("degenerate: the optimum runs away along a bound; add an effort or bandwidth limit")
