@@ -247,6 +247,25 @@ def _bound_analysis(problem: Problem, c: FOPID, ev: Evaluation) -> tuple[tuple[s
     return tuple(at), tuple(runaway)
 
 
+def _margin_probes(problem: Problem, c: FOPID) -> list[FOPID]:
+    """Where a maximised margin can jump to +inf (the objective to -inf) though the search saw finite values:
+    a crossover disappears only on a set of measure zero, such as Ki = 0. ``c`` with each parameter that is
+    within 1e-6 of the box span of a bound put on it exactly; then ``c`` with one parameter on each of its
+    bounds; then ``c`` with Ki = 0 when the box holds it."""
+    free = [(n, lo, hi) for n, lo, hi in problem.design.bounds if hi > lo]
+    snapped = {}
+    for name, lo, hi in free:
+        v = getattr(c, name)
+        for b in (lo, hi):
+            if v != b and abs(v - b) <= 1e-6 * (hi - lo):
+                snapped[name] = b
+    out = [dataclasses.replace(c, **snapped)] if snapped else []
+    out += [dataclasses.replace(c, **{name: b}) for name, lo, hi in free for b in (lo, hi) if getattr(c, name) != b]
+    if any(n == "ki" and lo < 0.0 < hi for n, lo, hi in free):
+        out.append(dataclasses.replace(c, ki=0.0))
+    return out
+
+
 def _lam_values(problem: Problem) -> list[float]:
     d = problem.design
     if "lam" in d.names:
@@ -376,6 +395,8 @@ def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None =
         notes.append(f"{len(stats.errors)} of {stats.evaluations} search evaluations raised an analysis error and "
                      f"counted as infeasible points (first at C(s) = {c0}: {msg})")
     unbounded = [cu for cu in stats.unbounded[:3]]
+    if any(w < 0 for _, w in problem.objective_parts()):  # a maximised margin: can it reach +inf?
+        unbounded[:0] = _margin_probes(problem, c)
     if ev.stable and ev.objective == -math.inf and ev.max_violation <= 1e-9:
         unbounded.insert(0, c)
     for cu in unbounded:

@@ -234,6 +234,15 @@ def test_maximising_a_margin_that_reaches_infinity_is_unbounded():
     assert any(n.startswith("unbounded") for n in r.notes)
 
 
+@pytest.mark.parametrize("solver", ["nlopt:LN_COBYLA", "nlopt:GN_ORIG_DIRECT"])
+def test_a_margin_infinite_only_on_the_box_boundary_is_found_unbounded(solver):
+    """-1 * delay_margin_s on 1/(s+1), Kp <= 0.5: for Ki > 0 the delay margin is finite (~1/Ki), at Ki = 0
+    there is no crossover and it is +inf. Before, DIRECT reported success at Ki = 0.002 (objective -883)."""
+    r = tune(problem(kp=(0.0, 0.5), ki=(0.0, 1.0), terms=[("delay_margin_s", -1.0)]), solver, options=BUDGET)
+    assert r.status == Status.UNBOUNDED and r.objective == -math.inf and not r.feasible
+    assert r.controller.ki == 0.0 and r.certificate.margins.delay_margin_s == math.inf
+
+
 def test_maximising_a_bounded_margin_is_allowed():
     """-1 * pm_deg with a box that keeps a crossover (Kp >= 2): a finite, certified optimum."""
     r = tune(problem(kp=(2.0, 4.0), terms=[("pm_deg", -1.0)]), options=BUDGET)

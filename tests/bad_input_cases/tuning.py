@@ -229,4 +229,9 @@ CASES = [
     value_case("tune-unbounded-gm-objective", lambda: _tune(terms=[("gm_db", -1.0)]),
                lambda r: r.status.value == "unbounded" and r.objective == -math.inf and not r.feasible
                and any(n.startswith("unbounded") for n in r.notes), timeout_s=20),
+    # the delay margin is finite for Ki > 0 and +inf at Ki = 0 (no crossover); before: DIRECT "success", -883
+    value_case("tune-unbounded-delay-margin-on-the-bound",
+               lambda: _tune("nlopt:GN_ORIG_DIRECT", kp=(0.0, 0.5), ki=(0.0, 1.0), terms=[("delay_margin_s", -1.0)]),
+               lambda r: r.status.value == "unbounded" and r.controller.ki == 0.0 and r.objective == -math.inf,
+               timeout_s=20),
 ]
