@@ -23,7 +23,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import brentq
+from scipy.optimize import brentq, minimize_scalar
 
 from autotune.analysis.expsum import LOG_W_MAX, merge, positive_log_roots
 from autotune.analysis.frequency import analysis_band, cross_parts, log_grid, ratio_stationary_points
@@ -240,6 +240,33 @@ def _limits_abs_one_plus_l(loop: FractionalTF) -> list[tuple[float, float]]:
     return out
 
 
+def _near_pole_minima(loop: FractionalTF, poles_w) -> list[tuple[float, float]]:
+    """``(|1 + L|, w)`` at the local minima of ``|1 + L(jw)|`` beside each axis pole of L.
+
+    Beside a pole at w0 a closed-loop pole of a small gain sits close to the axis: ``|S|``
+    peaks at a distance from w0 that shrinks with the gain, where the stationary-point
+    equation has two nearly equal roots (the pole's and the peak's) and loses its accuracy.
+    Here ``|1 + L|`` is evaluated directly on a grid in log-distance from w0 (1e-12 .. 1e-1
+    relative, 40 per decade, each side) and its grid minimum refined by bounded Brent.
+    """
+    out = []
+    rel = np.logspace(-12, -1, 441)
+    for w0 in np.asarray(poles_w, dtype=float):
+        for side in (-1.0, 1.0):
+            w = w0 * (1.0 + side * rel)
+            with np.errstate(all="ignore"):
+                dist = np.abs(1.0 + loop.freqresp(w))
+            if not np.isfinite(dist).any():
+                continue
+            i = int(np.nanargmin(np.where(np.isfinite(dist), dist, np.nan)))
+            lo, hi = sorted((w[max(i - 1, 0)], w[min(i + 1, w.size - 1)]))
+            f = lambda x: float(np.abs(1.0 + loop.freqresp(x)))
+            r = minimize_scalar(f, bounds=(lo, hi), method="bounded", options={"xatol": 1e-15 * w0, "maxiter": 200})
+            cands = [(float(dist[i]), float(w[i]))] + ([(float(r.fun), float(r.x))] if np.isfinite(r.fun) else [])
+            out.append(min(cands))
+    return out
+
+
 def _sensitivity_peak_delay_free(loop: FractionalTF, n0, d0) -> tuple[float, float | None]:
     """Smallest ``|1 + L(jw)| = |Q/D|`` over ``0 <= w <= inf``, from its exact stationary points."""
     q = d0 + n0
@@ -334,10 +361,10 @@ def margins(loop: FractionalTF, sensitivity: bool = True) -> Margins:
         w_hi = min(hi, _tail_frequency(n0, d0, 1e-3))
         grid = np.unique(np.concatenate([
             log_grid(lo, hi, 200), extra, np.linspace(lo, w_hi, int(min(w_hi * delay_s * 32, 100_000)) + 2)]))
-        smin, wms = _sensitivity_peak_delayed(loop, grid)
+        smin, wms = min([_sensitivity_peak_delayed(loop, grid)] + _near_pole_minima(loop, poles_w))
         notes.append("dead time: Ms from a grid resolving the delay's phase roll, refined on d|S|/dw = 0")
     else:
-        smin, wms = _sensitivity_peak_delay_free(loop, n0, d0)
+        smin, wms = min([_sensitivity_peak_delay_free(loop, n0, d0)] + _near_pole_minima(loop, poles_w))
     ms = math.nan if math.isnan(smin) else (1.0 / smin if smin > 0 else math.inf)
     if poles_w.size:  # what a GM means here: the gains k > 0 that keep k L stable
         ranges = _stable_gain_ranges(loop, gm_all, tail)
