@@ -129,6 +129,8 @@ class Problem:
     horizon_s: float = 20.0
 
     def __post_init__(self):
+        if not self.objective_terms and self.objective is not None and self.objective not in METRICS:
+            raise ModelError(f"objective: unknown metric {self.objective!r}; known: {', '.join(METRICS)}")
         for metric, weight in self.objective_terms:
             reason = objective_term_error(metric, weight)
             if reason:

@@ -360,7 +360,11 @@ def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None =
             nfev += r.nfev
             notes.append(f"{solver} ended with status {first.status.value} after {first.nfev} evaluations; "
                          f"polished by {polish}")
-        consider(r, problem.design.controller(physical(r.x)))
+        x = np.asarray(r.x, dtype=float)
+        if x.shape != (plain.n,) or not np.all(np.isfinite(x)):  # a solver answer that is no point at all
+            notes.append(f"{r.status.value}: the solver returned no finite point ({r.message}); its start is used")
+            x = np.asarray(u0, dtype=float)
+        consider(r, problem.design.controller(physical(x)))
 
     if plain.n == 0:  # every parameter fixed by its bounds: the design is the one given
         notes.append("every parameter is fixed by its bounds: the design is certified as given (no solver run)")

@@ -110,6 +110,18 @@ def test_non_finite_objective_is_never_a_feasible_success(solver):
         assert r.feasible
 
 
+@pytest.mark.parametrize("solver", names())
+def test_every_design_non_finite_is_an_honest_infeasible_for_every_adapter(solver):
+    """lam fixed at 1/2: the error decays like t^-1/2, so ISE = inf for every design of the box. Before, lam
+    left 0.5 (span 1) and the tune reported a "feasible" lam 0.82. Now lam stays, no status is success, and
+    the certificate says the objective is inf."""
+    if not _installed(solver):
+        pytest.skip(f"{solver} not installed")
+    r = tune(problem(family="fopi", lam=(0.5, 0.5)), solver, options=Options(max_evals=150, max_time_s=15))
+    assert r.controller.lam == 0.5 and not r.feasible and r.status != Status.SUCCESS
+    assert any(why.startswith("objective is inf") for why in r.certificate.reasons), r.certificate.reasons
+
+
 def test_compiled_problem_marks_a_non_finite_objective_infeasible():
     """At Ki = 0 (Kp = 0.5, stable, PM = inf) ISE = inf: the plain g has a violated row, f stays finite."""
     p = problem(ki=(0.0, 4.0), constraints=[("pm_deg", ">=", 179.0)])
