@@ -51,6 +51,10 @@ class Margins:
     ``max |S(jw)|`` over ``0 < w <= inf`` (``wms_rad_s = inf`` when it is the limit
     at infinity). ``delay_margin_s`` is the smallest extra dead time that puts a
     gain crossover on -1 (meaningful for a stable loop).
+
+    Poles of L on the imaginary axis (``|L| -> inf``) and zeros there (``L = 0``) are not
+    crossings of any finite gain: they are left out of the crossovers and named in
+    ``notes``, with the gains ``k > 0`` that keep ``k L`` stable (:func:`stable_gain_ranges`).
     """
 
     gm_abs: float
@@ -312,9 +316,14 @@ def margins(loop: FractionalTF, sensitivity: bool = True) -> Margins:
     >>> round(m.pm_deg, 3), m.gm_db
     (95.827, inf)
     """
+    return _margins(loop, sensitivity)[0]
+
+
+def _margins(loop: FractionalTF, sensitivity: bool) -> tuple[Margins, float | None]:
+    """:func:`margins` and, with dead time, the loop gain down to which phase crossovers were searched."""
     loop.require_proper("loop L")
     if loop.num.is_zero:
-        return Margins(math.inf, math.inf, None, math.inf, None, 1.0, math.inf, math.inf, (), (), (), ())
+        return Margins(math.inf, math.inf, None, math.inf, None, 1.0, math.inf, math.inf, (), (), (), ()), None
     n0, d0, delay_s = loop.split_delay()
     notes: list[str] = []
     poles_w, _ = axis_singularities(n0, d0, notes)
@@ -376,7 +385,7 @@ def margins(loop: FractionalTF, sensitivity: bool = True) -> Margins:
         gain_crossovers_rad_s=tuple(float(w) for w in wgc), pm_deg_all=tuple(float(p) for p in pm_all),
         phase_crossovers_rad_s=tuple(float(w) for w in wpc), gm_abs_all=tuple(float(g) for g in gm_all),
         method=method, notes=tuple(notes),
-    )
+    ), tail
 
 
 def _gain_at_infinity(loop: FractionalTF) -> float | None:
@@ -433,11 +442,8 @@ def stable_gain_ranges(loop: FractionalTF) -> list[tuple[float, float]]:
     the largest gain the phase-crossover search covers (an upper end there is a search limit).
 
     >>> from autotune.models import FractionalTF
-    >>> stable_gain_ranges(FractionalTF.parse("1/((s+1)^3)"))
-    [(0.0, 8.000000000000002)]
+    >>> [(lo, round(hi, 9)) for lo, hi in stable_gain_ranges(FractionalTF.parse("1/((s+1)^3)"))]
+    [(0.0, 8.0)]
     """
-    m = margins(loop, sensitivity=False)
-    tail = None
-    if loop.num.has_delay:
-        tail = next((float(n.split("|L| < ")[1]) for n in m.notes if "|L| < " in n), DELAY_TAIL_GAIN_MIN)
+    m, tail = _margins(loop, sensitivity=False)
     return _stable_gain_ranges(loop, m.gm_abs_all, tail)

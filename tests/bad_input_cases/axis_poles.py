@@ -123,8 +123,8 @@ def same_ranges(got, ref, k_lo=1e-4, k_hi=1e4, rtol=1e-6) -> bool:
     def norm(e):
         return 0.0 if e <= 2 * k_lo else (math.inf if e >= k_hi / 2 else e)
 
-    got = [(norm(a), norm(b)) for a, b in got if b > 2 * k_lo and a < k_hi / 2]
-    ref = [(norm(a), norm(b)) for a, b in ref]
+    inside = lambda rs: [(norm(a), norm(b)) for a, b in rs if b > 2 * k_lo and a < k_hi / 2]
+    got, ref = inside(got), inside(ref)
     if len(got) != len(ref):
         return False
     close = lambda x, y: x == y or (math.isfinite(x) and math.isfinite(y) and abs(x - y) <= rtol * abs(y))
@@ -167,9 +167,10 @@ def grid_phase_crossovers(L, w_max, n=400_000):
 
 
 def axis_note(notes, what, ws) -> bool:
-    """A note names ``what`` (pole/zero) on the imaginary axis at each of ``ws`` (6 digits)."""
-    text = " ".join(notes)
-    return f"open-loop {what}(s) on the imaginary axis at w = " in text and all(f"{w:.6g}" in text for w in ws)
+    """A note names ``what`` (pole/zero) on the imaginary axis at each of ``ws`` (to its 6 digits)."""
+    head = f"open-loop {what}(s) on the imaginary axis at w = "
+    listed = [float(x) for n in notes if head in n for x in n.split(head)[1].split(" rad/s")[0].split(", ")]
+    return bool(listed) and all(any(abs(x - w) <= 1e-5 * w for x in listed) for w in ws)
 
 
 # ----- the cases ----------------------------------------------------------------------------
