@@ -133,6 +133,13 @@ def cmd_simulate(args) -> int:
         sat = (args.u_min if args.u_min is not None else -math.inf, args.u_max if args.u_max is not None else math.inf)
         if not all(map(math.isfinite, sat)):
             raise AutotuneError("give both --u-min and --u-max for a saturated actuator")
+    from autotune.analysis.timeresp import GROWTH_NOTE, grid_steps
+
+    n_steps, exact = grid_steps(args.t_final, args.dt)   # the step cap is checked here, before any work
+    if not exact:  # the CSV's grid is exactly 0, dt, ..., t-final: refuse a grid that would stop short or run past
+        raise AutotuneError(f"--t-final {args.t_final:g} is not a multiple of --dt {args.dt:g} "
+                            f"({args.t_final / args.dt:.6g} steps): choose --dt = --t-final / N, e.g. "
+                            f"{args.t_final / n_steps:.6g}")
     resp = simulate(problem.plant, ctrl, args.input, args.t_final, args.dt, args.method, sat, args.anti_windup)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -142,6 +149,11 @@ def cmd_simulate(args) -> int:
     print(f"wrote {out} ({len(resp.t_s)} rows): {header}")
     if resp.approximation:
         print(f"note: {resp.approximation}")
+    for note in resp.notes:  # an unstable loop: the finite samples are written, the growth said on stderr
+        if note.startswith(GROWTH_NOTE):
+            print(f"autotune: warning: {note}", file=sys.stderr)
+        else:
+            print(f"note: {note}")
     if args.plot:
         from autotune import plots
 

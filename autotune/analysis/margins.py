@@ -373,7 +373,12 @@ def _margins(loop: FractionalTF, sensitivity: bool) -> tuple[Margins, float | No
         smin, wms = min([_sensitivity_peak_delayed(loop, grid)] + _near_pole_minima(loop, poles_w))
         notes.append("dead time: Ms from a grid resolving the delay's phase roll, refined on d|S|/dw = 0")
     else:
-        smin, wms = min([_sensitivity_peak_delay_free(loop, n0, d0)] + _near_pole_minima(loop, poles_w))
+        q_axis = axis_roots(d0 + n0)  # a closed-loop pole on the axis: |S| is unbounded there
+        if q_axis.size:
+            smin, wms = 0.0, float(q_axis[0])
+            notes.append(f"closed-loop pole(s) on the imaginary axis at w = {format_w(q_axis)} rad/s: Ms = inf")
+        else:
+            smin, wms = min([_sensitivity_peak_delay_free(loop, n0, d0)] + _near_pole_minima(loop, poles_w))
     ms = math.nan if math.isnan(smin) else (1.0 / smin if smin > 0 else math.inf)
     if poles_w.size:  # what a GM means here: the gains k > 0 that keep k L stable
         ranges = _stable_gain_ranges(loop, gm_all, tail)

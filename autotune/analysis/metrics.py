@@ -18,7 +18,8 @@ from scipy.integrate import IntegrationWarning, quad
 
 from autotune.analysis.frequency import analysis_band
 from autotune.errors import AccuracyWarning, AnalysisError
-from autotune.analysis.timeresp import TimeResponse, _signals
+from autotune.analysis.timeresp import (GROWTH_NOTE, STEP_LIMIT, TimeResponse, _signals, check_steps,
+                                        fastest_mode_rad_s, step_resolves)
 from autotune.models.controllers import FOPID
 from autotune.models.fractional_tf import FractionalTF
 from autotune.models.quasipolynomial import QuasiPolynomial
@@ -160,8 +161,21 @@ def _trapz(y, t):
 
 
 def response_metrics(resp: TimeResponse) -> ResponseMetrics:
-    """Integral and shape metrics of a step response, over its own horizon."""
+    """Integral and shape metrics of a step response, over its own horizon.
+
+    Refuses (``AnalysisError``) a response whose step does not resolve the loop's fastest mode
+    (``resp.fastest_mode_rad_s``, see :data:`STEP_LIMIT`: sampled metrics would be wrong, e.g. a
+    false 66 % overshoot) and one that grows without bound (an unstable loop has no step metrics).
+    """
     t, e, y, u = resp.t_s, resp.e, resp.y, resp.u
+    if any(note.startswith(GROWTH_NOTE) for note in resp.notes):
+        raise AnalysisError("the response grows without bound (an unstable loop): no step-response metrics")
+    w_fast = resp.fastest_mode_rad_s
+    if w_fast is not None and t.size > 1 and not step_resolves(float(t[1] - t[0]), w_fast):
+        raise AnalysisError(
+            f"the response's step {t[1] - t[0]:g} s does not resolve the loop's fastest closed-loop mode "
+            f"(~{w_fast:.3g} rad/s; dt * w must be <= {STEP_LIMIT:g}): its sampled metrics would be wrong; "
+            "loop_metrics refines the step")
     final = 1.0 if resp.input == "setpoint" else 0.0
     iae, ise = _trapz(np.abs(e), t), _trapz(e * e, t)
     itae, itse = _trapz(t * np.abs(e), t), _trapz(t * e * e, t)
@@ -230,12 +244,37 @@ class LoopMetrics:
         return out
 
 
+#: loop_metrics refines the step to resolve the loop's fastest mode, up to this many steps per response
+#: (~10 s and ~0.8 GB for the stepping mode)
+MAX_METRIC_STEPS = 2_000_000
+
+
+def metric_step_s(plant: FractionalTF, controller: FOPID, horizon_s: float, dt_s: float) -> float:
+    """The step for sampled metrics over ``horizon_s``: ``dt_s``, or finer where the loop's fastest
+    closed-loop mode needs it (``dt * w_fast <= STEP_LIMIT``), always a divisor of ``horizon_s``.
+    Raises ``AnalysisError`` when that takes more than ``MAX_METRIC_STEPS`` steps (checked before any work)."""
+    for name, v in (("horizon_s", horizon_s), ("dt_s", dt_s)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            raise AnalysisError(f"{name} must be a finite number > 0, got {v!r}")
+    check_steps(horizon_s / dt_s, f"the metrics' grid over horizon_s = {horizon_s:g} s")
+    w_fast = fastest_mode_rad_s(plant, controller)
+    h = dt_s if step_resolves(dt_s, w_fast) else STEP_LIMIT / w_fast
+    n = math.ceil(horizon_s / h * (1 - 1e-12))
+    if n > MAX_METRIC_STEPS:
+        raise AnalysisError(
+            f"the loop's fastest closed-loop mode (~{w_fast:.3g} rad/s) needs {n:.3g} steps of {h:.3g} s over the "
+            f"metrics' horizon {horizon_s:g} s; the limit is {MAX_METRIC_STEPS:.3g} steps: shorten the horizon")
+    return horizon_s / n
+
+
 def loop_metrics(plant: FractionalTF, controller: FOPID, horizon_s: float = 20.0, dt_s: float = 1e-3,
                  method: str = "auto") -> LoopMetrics:
-    """ISE by Parseval and the response metrics of the setpoint and load steps."""
+    """ISE by Parseval and the response metrics of the setpoint and load steps, on a grid of step
+    :func:`metric_step_s` (``dt_s`` unless the loop is too fast for it)."""
     from autotune.analysis.simulate import simulate
 
-    sp = simulate(plant, controller, "setpoint", horizon_s, dt_s, method)
-    ld = simulate(plant, controller, "load", horizon_s, dt_s, method)
+    h = metric_step_s(plant, controller, horizon_s, dt_s)
+    sp = simulate(plant, controller, "setpoint", horizon_s, h, method)
+    ld = simulate(plant, controller, "load", horizon_s, h, method)
     return LoopMetrics(ise_parseval(plant, controller, "setpoint"), ise_parseval(plant, controller, "load"),
                        response_metrics(sp), response_metrics(ld))

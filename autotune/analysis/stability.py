@@ -19,6 +19,7 @@ orders (:func:`matignon`).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from fractions import Fraction
@@ -52,34 +53,48 @@ class StabilityVerdict:
 def axis_roots(q: QuasiPolynomial, tol: float = AXIS_TOL) -> np.ndarray:
     """Every ``w > 0`` (floats, sorted) with ``Q(jw) = 0`` for a delay-free Q, any multiplicity.
 
-    Candidates are the positive roots of ``Re Q(jw)``, of ``Im Q(jw)`` and of ``d/dlog w |Q(jw)|^2``
-    (odd multiplicity at a root of Q of any multiplicity); a candidate counts when
-    ``|Q(jw)|`` is below ``tol`` times the sum of its term magnitudes (a factor
-    ``s^2 + w0^2`` multiplied out in floating point is off the axis by rounding only).
-    Bounded work: three root isolations, skipped when Descartes' rule excludes a root.
+    Memoised (a loop's denominator is asked for by margins and stability alike, and stays
+    the same across a tuner's or a region's evaluations at fixed lam).
     """
-    from autotune.analysis.expsum import LOG_W_MAX, merge, sign_changes
-    from autotune.analysis.frequency import abs2_parts
-
     if q.is_zero:
         raise ModelError("axis_roots: the quasi-polynomial is identically zero")
     if q.has_delay:
         raise AnalysisError("axis_roots needs a delay-free quasi-polynomial")
+    return np.array(_axis_roots(q, float(tol)))
+
+
+@functools.lru_cache(maxsize=512)
+def _axis_roots(q: QuasiPolynomial, tol: float) -> tuple[float, ...]:
+    """:func:`axis_roots` as a tuple.
+
+    Candidates are the positive roots of ``R(w)``, the shorter of ``Re Q(jw)`` and ``Im Q(jw)``
+    (not identically 0), and of ``dR/dlog w``: a root of Q of any multiplicity is a root of R
+    of odd multiplicity or of R' of odd multiplicity, so a sign change of one of them. A
+    candidate counts when ``|Q(jw)|`` is below ``tol`` times the sum of its term magnitudes
+    (a factor ``s^2 + w0^2`` multiplied out in floating point is off the axis by rounding only). Bounded work: at most two root
+    isolations (R' only when R has fewer roots than Descartes' bound, the room a root of even
+    multiplicity needs), none when Descartes' rule excludes a root of Re Q or of Im Q.
+    """
+    from autotune.analysis.expsum import LOG_W_MAX, merge, sign_changes
+
     (ac, ap), (bc, bp) = q.jw_parts()
     parts = [merge(ac, ap), merge(bc, bp)]
     # a root on the axis needs Re Q = Im Q = 0: each part is identically 0 or changes sign
     if any(len(c) and sign_changes(c) == 0 for c, _ in parts):
-        return np.empty(0)
-    c2, p2 = abs2_parts(q)
-    parts.append(merge([c * p for c, p in zip(c2, p2)], p2))
-    x = np.unique(np.concatenate([positive_log_roots(c, p) for c, p in parts if len(c)] + [np.empty(0)]))
+        return ()
+    c, p = min((pt for pt in parts if len(pt[0])), key=lambda pt: len(pt[0]))  # the shorter part
+    x = positive_log_roots(c, p)
+    if x.size < sign_changes(c):  # Descartes leaves room for a root of even multiplicity: R' finds it
+        dc, dp = merge([ck * pk for ck, pk in zip(c, p)], p)
+        if len(dc):
+            x = np.unique(np.concatenate([x, positive_log_roots(dc, dp)]))
     x = x[np.abs(x) < LOG_W_MAX]
     if x.size == 0:
-        return x
+        return ()
     rel = relative_abs_at_log(q, x)
     hit = rel <= tol
     if not hit.any():
-        return np.empty(0)
+        return ()
     # a multiple root leaves a band of candidates (|Q| ~ |w - w0|^m): one per cluster, the smallest |Q|
     # (consecutive candidates are one root when |Q| stays below tol between them too)
     xs, rs = x[hit], rel[hit]
@@ -90,7 +105,7 @@ def axis_roots(q: QuasiPolynomial, tol: float = AXIS_TOL) -> np.ndarray:
             j = start + int(np.argmin(rs[start:i]))
             out.append(xs[j])
             start = i
-    return np.exp(np.array(out))
+    return tuple(float(v) for v in np.exp(np.array(out)))
 
 
 def relative_abs_at_log(q: QuasiPolynomial, x) -> np.ndarray:
