@@ -25,8 +25,10 @@ from autotune.solvers import Options, PlainProblem, SolverResult, Status, get_so
 from autotune.solvers.multistart import starting_points
 
 BACKOFF = 1e-4
-#: raster of the SBL check that backs a "no stabilising design in the box" verdict
-SBL_RESOLUTION = 150
+#: the SBL scan that backs a "no stabilising design in the box" verdict: vertical lines, events, exact tests
+SCAN_LINES = 120
+SCAN_MAX_EVENTS = 400
+SCAN_MAX_TESTS = 1500
 
 
 def with_family(problem: Problem, family: str | None) -> Problem:
@@ -274,28 +276,107 @@ def _lam_values(problem: Problem) -> list[float]:
     return [float(dict(d.fixed).get("lam", 1.0))]
 
 
-def _stable_cell(problem: Problem) -> tuple[FOPID | None, str]:
-    """A stable design of the box from the stability boundary locus (one exact test per cell), or why not.
+def _scan_lines(curves, k0: float, k1: float, i0: float, i1: float) -> np.ndarray:
+    """Kp values of the vertical scan lines: uniform over [k0, k1], plus the midpoints between consecutive
+    "events" (the box edges, the curves' ends, their Kp extrema, vertical lines, and where a curve meets
+    Ki = 0 or the box's Ki edges), so that a thin cell between two events is still crossed. (Crossings of
+    two complex-root branches are not events: a cell cornered only by those can be missed if it is
+    thinner than the uniform spacing.)"""
+    if not k1 > k0:  # kp fixed: its one line
+        return np.array([k0])
+    events = [k0, k1]
+    for c in curves:
+        kp = np.asarray(c.kp, dtype=float)
+        kp = kp[np.isfinite(kp)]
+        if c.kind == "real-root" or kp.size == 0:
+            continue
+        if c.kind == "infinite-root":
+            events.append(float(kp[0]))
+            continue
+        d = np.diff(kp)
+        turn = np.nonzero(d[:-1] * d[1:] < 0)[0] + 1
+        events += [float(kp[0]), float(kp[-1])] + [float(v) for v in kp[turn]]
+        ki = np.asarray(c.ki, dtype=float)
+        ok = np.isfinite(c.kp) & np.isfinite(ki)
+        kpf, kif = np.asarray(c.kp, dtype=float)[ok], ki[ok]
+        for level in (0.0, i0, i1):  # where the curve meets Ki = 0 (the real-root line) or the box's edges
+            h = kif - level
+            j = np.nonzero(h[:-1] * h[1:] < 0)[0]
+            t = h[j] / (h[j] - h[j + 1])
+            events += [float(v) for v in kpf[j] + t * (kpf[j + 1] - kpf[j])]
+    # events closer than 1e-6 of the box width are one (round-off wiggles of a curve make false turns)
+    q = np.unique(np.round((np.clip(np.array(events), k0, k1) - k0) / (k1 - k0) * 1e6))
+    ev = k0 + q * 1e-6 * (k1 - k0)
+    if ev.size > SCAN_MAX_EVENTS:  # still many turns (a delay's spiral): an even subset, bounded
+        ev = ev[np.linspace(0, ev.size - 1, SCAN_MAX_EVENTS).astype(int)]
+    return np.unique(np.concatenate([np.linspace(k0, k1, SCAN_LINES), 0.5 * (ev[:-1] + ev[1:])]))
 
-    Independent of the search: the SBL cells of the (Kp, Ki) box at a few lam, each labelled by the
-    exact stability test at its deepest point."""
-    from autotune.analysis.sbl import stability_region
 
+def _stable_point_scan(plant, lam: float, box) -> tuple[FOPID | None, int]:
+    """A stable (Kp, Ki) of the box at this lam, from the stability boundary locus, or None; and the tests run.
+
+    Every cell of the (Kp, Ki) plane is bounded by the SBL curves (complex-root, Ki = 0, infinite-root),
+    so on a vertical line Kp = x the stability verdict is constant between consecutive curve crossings:
+    one exact test (``closed_loop_stability``) at the middle of each such interval inside the box labels
+    every cell the line crosses. A bounded amount of work: ``SCAN_LINES`` + events lines, at most
+    ``SCAN_MAX_TESTS`` tests."""
+    from autotune.analysis.sbl import boundary_curves
+    from autotune.analysis.stability import closed_loop_stability
+    from autotune.models.controllers import loop
+
+    (k0, k1), (i0, i1) = box
+    curves = boundary_curves(plant, lam)
+    segs = []
+    for c in curves:
+        if c.kind == "complex-root":
+            kp, ki = np.asarray(c.kp, float), np.asarray(c.ki, float)
+            ok = np.isfinite(kp[:-1]) & np.isfinite(kp[1:]) & np.isfinite(ki[:-1]) & np.isfinite(ki[1:])
+            segs.append((kp[:-1][ok], kp[1:][ok], ki[:-1][ok], ki[1:][ok]))
+    real_root = any(c.kind == "real-root" for c in curves)
+    tests = 0
+    for x in _scan_lines(curves, k0, k1, i0, i1):
+        ys = [i0, i1] + ([0.0] if real_root and i0 < 0.0 < i1 else [])
+        for a, b, ya, yb in segs:
+            hit = (a - x) * (b - x) <= 0
+            hit &= a != b
+            t = (x - a[hit]) / (b[hit] - a[hit])
+            y = ya[hit] + t * (yb[hit] - ya[hit])
+            ys += [float(v) for v in y[(y > i0) & (y < i1)]]
+        ys = np.unique(ys)
+        for y in 0.5 * (ys[:-1] + ys[1:]):
+            if tests >= SCAN_MAX_TESTS:
+                return None, tests
+            tests += 1
+            try:
+                if closed_loop_stability(loop(FOPID(float(x), float(y), lam), plant)).stable:
+                    return FOPID(float(x), float(y), lam), tests
+            except AnalysisError:
+                continue
+    return None, tests
+
+
+def _stable_cell(problem: Problem) -> tuple[FOPID | None, str, bool]:
+    """A stable design of the box from the stability boundary locus, or None with what was scanned and
+    whether the scan was complete (independent of the search: :func:`_stable_point_scan` at a few lam)."""
     d = problem.design
     (k0, k1), (i0, i1) = d.bound_of("kp"), d.bound_of("ki")
-    if not (k1 > k0 and i1 > i0):
-        return None, "the stability boundary locus was not drawn (kp or ki is fixed)"
+    if not i1 > i0:
+        return None, "the stability boundary locus was not scanned (ki is fixed)", False
     lams = _lam_values(problem)
+    total = 0
     for lam in lams:
         try:
-            region = stability_region(problem.plant, lam, (k0, k1), (i0, i1), resolution=SBL_RESOLUTION)
+            found, tests = _stable_point_scan(problem.plant, lam, ((k0, k1), (i0, i1)))
         except (AnalysisError, ModelError) as exc:
-            return None, f"the stability boundary locus at lam = {lam:g} could not be labelled ({exc})"
-        for cell in region.cells:
-            if cell.inside:
-                return FOPID(cell.test_point[0], cell.test_point[1], lam), ""
-    return None, (f"the stability boundary locus has no stable cell in kp [{k0:g}, {k1:g}] x ki [{i0:g}, {i1:g}] "
-                  f"at lam = {', '.join(f'{v:g}' for v in lams)}")
+            return None, f"the stability boundary locus at lam = {lam:g} could not be scanned ({exc})", False
+        total += tests
+        if found is not None:
+            return found, "", True
+        if tests >= SCAN_MAX_TESTS:
+            return None, f"the stability boundary locus scan stopped at its limit of {SCAN_MAX_TESTS} tests", False
+    lines = f"{SCAN_LINES}+ scan lines of kp [{k0:g}, {k1:g}]" if k1 > k0 else f"the line kp = {k0:g}"
+    return None, (f"no cell of the stability boundary locus crossed by {lines} x ki [{i0:g}, {i1:g}] is stable at "
+                  f"lam = {', '.join(f'{v:g}' for v in lams)} ({total} exact tests)"), True
 
 
 def _unit_point(problem: Problem, plain: PlainProblem, c: FOPID) -> np.ndarray:
@@ -337,7 +418,7 @@ def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None =
     best = None
     nfev = 0
     cert_errors: list[str] = []
-    no_stable_why = "the stability boundary locus was not consulted"
+    no_stable_why, scanned = "the stability boundary locus was not consulted", False
 
     def consider(r, c):
         nonlocal best
@@ -375,12 +456,12 @@ def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None =
         for u0 in (starting_points(plain, seed=seed)[: max(starts, 1)] if local else [plain.x0]):
             run_from(u0)
         if stats.stable == 0 and (best is None or not best[3].stable):
-            found, why = _stable_cell(problem)
+            found, why, complete = _stable_cell(problem)
             if found is not None:  # the search missed the stable region: start again inside it
                 notes.append(f"the search found no stable design; restarted from the stable SBL cell at C(s) = {found}")
                 run_from(_unit_point(problem, plain, found))
             else:
-                no_stable_why = why
+                no_stable_why, scanned = why, complete
     # no solver answer could be certified: the best search point, else (when nothing stable was seen)
     # one the search found unstable, so that a "no stabilising design" verdict still has its certificate
     fallback = stats.best[1] if stats.best is not None else (stats.unstable if stats.stable == 0 else None)
@@ -416,10 +497,15 @@ def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None =
                          "bound the maximised metric by a constraint or change the objective")
             break
     if status != Status.UNBOUNDED and not ev.stable and stats.stable == 0 and plain.n:
-        status = Status.NO_STABILISING_DESIGN
         unknown = f", {len(stats.errors)} of them could not be analysed" if stats.errors else ""
-        notes.append(f"no stabilising design in the box: none of the {stats.evaluations} designs evaluated was "
-                     f"closed-loop stable{unknown}, and {no_stable_why}")
+        evidence = (f"none of the {stats.evaluations} designs evaluated was closed-loop stable{unknown}, and "
+                    f"{no_stable_why}")
+        if scanned:
+            status = Status.NO_STABILISING_DESIGN
+            notes.append(f"no stabilising design in the box: {evidence}")
+        else:  # the scan could not vouch for the whole box: no stable design found, not "none exists"
+            status = Status.INFEASIBLE
+            notes.append(f"no stabilising design found (not proved absent): {evidence}")
     elif not ev.feasible:
         if status == Status.SUCCESS:
             status = Status.INFEASIBLE

@@ -219,6 +219,40 @@ def test_unstabilisable_plant_ends_with_an_honest_status():
     assert any(n.startswith("no stabilising design in the box") for n in r.notes)
 
 
+def _pade_max_real_pole(kp: float, ki: float, delay_s: float, order: int = 8) -> float:
+    """Largest real part of the closed-loop poles of (Kp + Ki/s) e^{-Ls}/(s - 1), e^{-Ls} by its (8, 8) Pade
+    approximant and np.roots (independent of the argument-principle count the tuner uses)."""
+    import warnings
+
+    from scipy.interpolate import pade
+
+    taylor = [(-delay_s) ** k / math.factorial(k) for k in range(2 * order + 1)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        p, q = pade(taylor, order)
+    char = np.poly1d([1.0, -1.0, 0.0]) * np.poly1d(q.coeffs) + np.poly1d([kp, ki]) * np.poly1d(p.coeffs)
+    return float(np.max(np.roots(char.coeffs).real))
+
+
+@pytest.mark.parametrize("delay_s, box", [(0.95, (0.0, 100.0)), (0.9, (0.0, 10.0))])
+def test_a_thin_stable_region_of_an_unstable_delayed_plant_is_found(delay_s, box):
+    """e^{-Ls}/(s - 1) with L < 1 is PI-stabilisable, in a sliver (Kp ~ 1..1.1, Ki < 0.003 for L = 0.95) that
+    neither the search nor a raster of the SBL hit: the SBL scan finds it, and the tuned design is stable
+    by an independent Pade + np.roots check. Before: "no stabilising design in the box" (or an error)."""
+    p = problem("1/(s - 1)", kp=box, ki=box, delay_s=delay_s)
+    r = tune(p, options=Options(max_evals=100))
+    assert r.status != Status.NO_STABILISING_DESIGN and r.certificate.stable and r.feasible, r.notes
+    assert _pade_max_real_pole(r.controller.kp, r.controller.ki, delay_s) < 0
+    assert _pade_max_real_pole(1.2, 0.01, delay_s) > 0  # the check can fail: a design outside the sliver
+
+
+@pytest.mark.parametrize("delay_s", [1.2, 2.0])
+def test_no_pi_stabilises_an_unstable_plant_with_long_dead_time(delay_s):
+    """e^{-Ls}/(s - 1) with L >= 1: no PI stabilises it (the known P/PI condition L/T < 1)."""
+    r = tune(problem("1/(s - 1)", kp=(0.0, 10.0), ki=(0.0, 10.0), delay_s=delay_s), options=Options(max_evals=100))
+    assert r.status == Status.NO_STABILISING_DESIGN and not r.certificate.stable
+
+
 # ---------------------------------------------------------------- schema and unboundedness
 def test_fopid_is_rejected_at_load_time():
     with pytest.raises(ProblemFileError, match=r"controller\.family.*fopi, pi"):

@@ -49,8 +49,8 @@ def _feasibility_phase(plain: PlainProblem, u0: np.ndarray) -> np.ndarray:
     opt.set_maxeval(300)
     try:
         return np.asarray(opt.optimize(np.asarray(u0, float)), float)
-    except (RuntimeError, ValueError):
-        return np.asarray(u0, float)
+    except (RuntimeError, ValueError, nlopt.RoundoffLimited, getattr(nlopt, "exception", RuntimeError)):
+        return np.asarray(u0, float)  # nlopt's own exceptions are not all RuntimeErrors (2.11: runtime_error)
 
 
 

@@ -211,6 +211,11 @@ CASES = [
                lambda: _tune(expr="1/(s - 1)", kp=(0.0, 10.0), ki=(0.0, 10.0), delay_s=2.0, max_evals=150),
                lambda r: r.status.value == "no_stabilising_design" and not r.certificate.stable
                and any(n.startswith("no stabilising design in the box") for n in r.notes), timeout_s=20),
+    # L = 0.95 < 1: PI-stabilisable, but only in a sliver (Kp ~ 1..1.1, Ki < 0.003); the SBL scan finds it
+    value_case("tune-thin-stable-region-found",
+               lambda: _tune(expr="1/(s - 1)", kp=(0.0, 20.0), ki=(0.0, 20.0), delay_s=0.95, max_evals=100),
+               lambda r: r.certificate.stable and r.feasible and 1.0 < r.controller.kp < 1.1
+               and 0 < r.controller.ki < 3e-3, timeout_s=20),
     _file_cli_case("tune-cli-unstabilisable-plant", _UNSTABLE_TOML, (), exit=0,
                    stdout=r"(?s)no stabilising design in the box.*status no_stabilising_design", timeout_s=20),
     # fopid: rejected at load time naming the key and the families; before: accepted, then ImproperLoopError
