@@ -136,3 +136,86 @@ def test_bad_window_and_lam():
         boundary_curves(table1_plant(), 2.0)
     with pytest.raises(ModelError, match="window"):
         stability_region(table1_plant(), 1.0, (5, 1), (0, 1))
+
+
+# ----- bounded work (issue 7, class 1) ------------------------------------------------------
+
+@pytest.mark.parametrize("bad", [0, -3, 1, 2.5, math.nan, math.inf, "300", None, True])
+def test_resolution_is_validated(bad):
+    from autotune.errors import ModelError
+
+    with pytest.raises(ModelError, match=r"resolution must be an integer in \[2, 3000\]"):
+        stability_region(table1_plant(), 1.2, (-2, 20), (-1, 20), resolution=bad)
+
+
+def test_huge_raster_is_refused_before_allocating():
+    """resolution 100000 asked numpy for a 10^10-pixel raster; now a ModelError with its size and
+    the limit, raised under a 200 MB memory limit (so nothing large was allocated first)."""
+    from autotune.errors import ModelError
+    from tests.test_bad_input import run_limited
+
+    def run():
+        with pytest.raises(ModelError) as exc:
+            stability_region(table1_plant(), 1.2, (-2, 20), (-1, 20), resolution=100_000)
+        msg = str(exc.value)
+        assert "resolution 100000: a 100000 x 100000 raster (1e+10 pixels) needs about 560 GB" in msg, msg
+        assert "the limit is 3000 x 3000" in msg, msg
+
+    status, detail = run_limited(run, 60.0, 200)
+    assert status == "ok", detail
+    stability_region(table1_plant(), 1.2, (-2, 20), (-1, 20), resolution=2)  # the smallest raster works
+
+
+def test_curve_samples_and_drawing_and_cells_are_capped(monkeypatch):
+    from autotune.analysis import sbl
+    from autotune.errors import AnalysisError, ModelError
+
+    g = table1_plant()
+    for bad in (1, 10**9, 0.5):
+        with pytest.raises(ModelError, match=r"per_decade must be an integer in \[2, 10000\]"):
+            boundary_curves(g, 1.2, per_decade=bad)
+    monkeypatch.setattr(sbl, "MAX_CURVE_SAMPLES", 1000)
+    with pytest.raises(ModelError, match=r"per_decade 200: the boundary curve over \d+ decades of w needs \d+ samples; "
+                                         r"the limit is 1000"):
+        boundary_curves(g, 1.2)
+    monkeypatch.undo()
+    monkeypatch.setattr(sbl, "MAX_RASTER_STEPS", 100)
+    with pytest.raises(AnalysisError, match=r"drawing the boundary curves at resolution 300 visits \d+ pixels; the limit is 100"):
+        stability_region(g, 1.2, (-2, 20), (-1, 20))
+    monkeypatch.undo()
+    monkeypatch.setattr(sbl, "MAX_CELLS", 2)
+    with pytest.raises(AnalysisError, match=r"cut the window into 3 cells at resolution 120; the limit is 2"):
+        stability_region(g, 1.2, (-2, 20), (-1, 20), resolution=120)
+
+
+def test_raster_steps_count_what_rasterize_draws():
+    """The pre-drawing count equals the pixels the drawing loop visits (so the cap bounds the real work)."""
+    from autotune.analysis import sbl
+
+    rng = np.random.default_rng(7)
+    for n in (10, 77, 300):
+        u, v = rng.uniform(-0.5 * n, 1.5 * n, 50), rng.uniform(-0.5 * n, 1.5 * n, 50)
+        t0, t1 = sbl._clip(u, v, n, n)
+        visited = 0
+        for j in np.nonzero(t1 >= t0)[0]:
+            length = max(abs(u[j + 1] - u[j]), abs(v[j + 1] - v[j])) * (t1[j] - t0[j])
+            visited += int(math.ceil(length * 2)) + 2
+        assert sbl._raster_steps(u, v, n) == visited > 0
+
+
+@pytest.mark.parametrize("name", sorted(PLANTS))
+def test_cells_labelled_in_one_pass_equal_a_mask_per_cell(name):
+    """Each cell's test point is its first deepest pixel and its area its pixel share, as a
+    full-raster mask per cell (the former O(cells x pixels) loop) computes them."""
+    from scipy import ndimage
+
+    reg = stability_region(PLANTS[name], 0.8, (-2, 20), (-1, 20), resolution=150)
+    barrier = reg.labels == -1
+    depth = ndimage.distance_transform_edt(np.pad(~barrier, 1))[1:-1, 1:-1]
+    kp_axis, ki_axis = np.linspace(-2, 20, 150), np.linspace(-1, 20, 150)
+    assert len(reg.cells) == reg.labels.max() + 1
+    for cell in reg.cells:
+        mask = reg.labels == cell.index
+        r, c = np.unravel_index(np.where(mask, depth, -1).argmax(), mask.shape)
+        assert cell.test_point == (float(kp_axis[c]), float(ki_axis[r]))
+        assert cell.area_fraction == pytest.approx(mask.mean(), rel=1e-12)
