@@ -29,7 +29,7 @@ import warnings
 from pathlib import Path
 
 from autotune.errors import AnalysisError, AutotuneError
-from autotune.io.cli_args import ORDER, integer, in_range, nonnegative, one_line, positive, real, solver_name, warning_lines
+from autotune.io.cli_args import MIN_ORDER, ORDER, integer, in_range, nonnegative, one_line, positive, real, solver_name, warning_lines
 
 EXIT_OK, EXIT_INPUT, EXIT_INTERNAL = 0, 2, 3
 
@@ -37,6 +37,12 @@ EXIT_OK, EXIT_INPUT, EXIT_INTERNAL = 0, 2, 3
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit code 2
         self.exit(EXIT_INPUT, f"autotune: error: {' '.join(str(message).split())}\n")
+
+    def _get_values(self, action, arg_strings):
+        # argparse drops a lone "--" value (``--lam=--``) and hands the option an empty list, bypassing its type
+        if action.option_strings and action.nargs is None and list(arg_strings) == ["--"]:
+            self.error(f"argument {'/'.join(action.option_strings)}: expected one value, got '--'")
+        return super()._get_values(action, arg_strings)
 
 
 def _controller(args, problem):
@@ -464,9 +470,9 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("problem", help="problem file (TOML)")
     a.add_argument("--kp", type=real, required=True)
     a.add_argument("--ki", type=real, required=True)
-    a.add_argument("--lam", type=ORDER, default=None, help="integral order in (0, 2] (default 1)")
+    a.add_argument("--lam", type=ORDER, default=None, help=f"integral order in [{MIN_ORDER:g}, 2] (default 1)")
     a.add_argument("--kd", type=real, default=0.0)
-    a.add_argument("--mu", type=ORDER, default=1.0, help="derivative order in (0, 2] (default 1)")
+    a.add_argument("--mu", type=ORDER, default=1.0, help=f"derivative order in [{MIN_ORDER:g}, 2] (default 1)")
     a.add_argument("--json", action="store_true", help="one strict JSON object on stdout")
     a.add_argument("--bode", metavar="FILE.png")
     a.add_argument("--nyquist", metavar="FILE.png")
@@ -480,7 +486,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("problem")
     m.add_argument("--kp", type=real, required=True)
     m.add_argument("--ki", type=real, required=True)
-    m.add_argument("--lam", type=ORDER, default=None, help="integral order in (0, 2] (default 1)")
+    m.add_argument("--lam", type=ORDER, default=None, help=f"integral order in [{MIN_ORDER:g}, 2] (default 1)")
     m.add_argument("--kd", type=real, default=0.0)
     m.add_argument("--mu", type=ORDER, default=1.0)
     m.add_argument("--input", choices=["setpoint", "load", "output"], default="setpoint")
@@ -497,7 +503,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("sbl", help="stability boundary locus and labelled regions for one lam")
     s.add_argument("problem")
-    s.add_argument("--lam", type=in_range(0.0, 2.0, open_lo=True, open_hi=True), required=True, help="in (0, 2)")
+    s.add_argument("--lam", type=in_range(MIN_ORDER, 2.0, open_hi=True), required=True, help=f"in [{MIN_ORDER:g}, 2)")
     s.add_argument("--gm-db", type=in_range(0.0, 120.0), default=None,
                    help="GM spec in dB, [0, 120] (default: the problem's gm_db constraint)")
     s.add_argument("--pm-deg", type=in_range(0.0, 180.0, open_hi=True), default=None,

@@ -56,6 +56,10 @@ def ise_parseval(plant: FractionalTF, controller: FOPID, which: str = "setpoint"
             return np.abs(e) ** 2 * w
 
     lo, hi = analysis_band(num.without_delay(), q.without_delay(), extra=[1.0])
+    tiny = min(abs(t.coef) for x in (num, q) for t in x.terms)  # after scaling: largest |coefficient| is 1
+    if tiny < 1e-250:  # a corner frequency the band finder cannot see (e.g. a 1e-320 gain): never a wrong inf
+        raise AnalysisError(f"ISE ({which}) by Parseval: the error's coefficients span more than 250 decades "
+                            f"(smallest relative {tiny:.3g}), beyond what double precision can integrate")
     if not (1e-250 < lo and hi < 1e250):  # exp(+-10) beyond and the squares must stay representable
         raise AnalysisError(f"ISE ({which}) by Parseval: the loop has a corner frequency near "
                             f"{lo if lo <= 1e-250 else hi:.3g} rad/s, outside the range double precision can integrate")

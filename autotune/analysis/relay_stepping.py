@@ -18,13 +18,20 @@ import numpy as np
 
 from autotune.analysis.online import run_online
 from autotune.analysis.stepping import plant_kernels
+from autotune.errors import AnalysisError
 from autotune.models.fractional_tf import FractionalTF
+
+#: Most time steps of one stepped relay run (measured: 3e5 steps of a fractional plant peak at ~1.2 GB).
+MAX_STEPS = 300_000
 
 
 def run_stepped(plant: FractionalTF, s, run_type, dt_s: float = 1e-3):
     """Relay loop ``u = relay(y)`` on a grid of step ``dt_s``; returns the relay module's run record."""
     dt = min(dt_s, s.output_step_s)
     n = int(math.floor(s.t_final_s / dt + 1e-9))
+    if n > MAX_STEPS:  # checked before any allocation (~4 kB a step for a fractional plant)
+        raise AnalysisError(f"relay by time stepping: t_final_s = {s.t_final_s:g} s at h = {dt:g} s is {n} steps, "
+                            f"about {n * 4e3 / 2**30:.1f} GB; the limit is {MAX_STEPS} steps: shorten t_final_s (--t-final)")
     kg, kap = plant_kernels(plant, dt, n)
     out = {"high": s.high + s.bias, "low": s.low + s.bias}
     rng = np.random.default_rng(s.seed)

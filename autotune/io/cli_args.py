@@ -76,8 +76,11 @@ def integer(lo: int, hi: int | None = None):
     return parse
 
 
+#: Smallest order accepted on the command line: below it ``sin(lam pi/2)`` (the integral's phase) is
+#: so small that the boundary locus and margins lose their digits; 0 itself is a different controller.
+MIN_ORDER = 1e-6
 #: Controller orders lam, mu on the command line.
-ORDER = in_range(0.0, 2.0, open_lo=True)
+ORDER = in_range(MIN_ORDER, 2.0)
 
 
 def solver_name(text: str) -> str:

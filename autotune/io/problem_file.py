@@ -171,6 +171,9 @@ def load_problem_dict(data: dict, source: str = "<dict>") -> Problem:
     name = data.get("name", Path(source).stem)
     if not isinstance(name, str) or not name:
         _fail("name", "expected a non-empty string")
+    for key, table in (("description", data), ("plant.description", data.get("plant"))):
+        if isinstance(table, dict) and not isinstance(table.get("description", ""), str):
+            _fail(key, f"expected a string, got {type(table['description']).__name__}")
     if "plant" not in data:
         _fail("plant", "missing")
     plant, src = parse_plant(data["plant"])
