@@ -485,6 +485,38 @@ def test_parse_errors(text, word):
         FractionalTF.parse(text)
 
 
+def test_parse_limits_are_checked_before_the_work():
+    """Depth, power, length and term count are bounded; the limit itself is accepted."""
+    from autotune.models import parse
+
+    ok = FractionalTF.parse("(" * parse.MAX_DEPTH + "s+1" + ")" * parse.MAX_DEPTH)
+    assert ok.freqresp(2.0) == pytest.approx(1 + 2j, rel=1e-15)
+    with pytest.raises(ParseError, match=f"nested deeper than {parse.MAX_DEPTH} levels"):
+        FractionalTF.parse("(" * (parse.MAX_DEPTH + 1) + "s+1" + ")" * (parse.MAX_DEPTH + 1))
+    with pytest.raises(ParseError, match="nested deeper"):  # far beyond Python's recursion limit
+        FractionalTF.parse("(" * 9000 + "s" + ")" * 9000)
+    g = FractionalTF.parse(f"1/(0.01 s + 1)^{parse.MAX_POWER}")
+    assert g.den.degree == parse.MAX_POWER and g.num.degree == 0
+    with pytest.raises(ParseError, match=f"power {parse.MAX_POWER + 1} exceeds the limit {parse.MAX_POWER}"):
+        FractionalTF.parse(f"(s+1)^{parse.MAX_POWER + 1}")
+    with pytest.raises(ParseError, match="exceeds the limit"):  # was range(int(1e300)): a hang
+        FractionalTF.parse("(s+1)^1e300")
+    with pytest.raises(ParseError, match=f"longer than {parse.MAX_LENGTH} characters"):
+        FractionalTF.parse("1" + "+1" * parse.MAX_LENGTH)
+    with pytest.raises(ParseError, match=f"at most {parse.MAX_TERMS}"):
+        FractionalTF.parse("(s^0.1 + s^0.1234567 + s^0.1765432 + s^0.1913579 + s^0.2312345)^60")
+
+
+def test_parse_messages_are_short_and_exp_minus_s_is_a_unit_delay():
+    with pytest.raises(ParseError) as info:
+        FractionalTF.parse("1+" * 3000 + "x")
+    msg = str(info.value)
+    assert "(6001 characters)" in msg and len(msg) < 200 and "\n" not in msg
+    g = FractionalTF.parse("exp(-s)/(s+1)")
+    assert g.split_delay()[2] == 1.0
+    assert g.freqresp(2.0) == pytest.approx(cmath.exp(-2j) / (2j + 1), rel=1e-15)
+
+
 def test_parse_error_is_a_model_error_and_rejects_non_strings():
     assert issubclass(ParseError, ModelError)
     with pytest.raises(ParseError, match="string"):

@@ -152,6 +152,13 @@ def test_base_file_is_valid(tmp_path):
         ("num = [[1.0, 0]]\n", "", "plant.num", "missing"),
         ("den = [[1.0, 1], [1.0, 0]]\n", "", "plant.den", "missing"),
         ("num = [[1.0, 0]]", 'num = [[1.0, 0]]\nexpr = "1/(s+1)"', "plant", "exactly one"),
+        ("num = [[1.0, 0]]", "num = [[0.0, 0]]", "plant.num", "the plant is zero"),
+        ("num = [[1.0, 0]]", "num = [[1.0, 0], [-1.0, 0]]", "plant.num", "the plant is zero"),
+        ('name = "t"', 'name = "t"\ndescription = 5', "description", "expected a string"),
+        ('name = "t"', 'name = "t"\n[relay]\nseed = 1.5', "relay.seed", "expected an integer, got float 1.5"),
+        ('name = "t"', 'name = "t"\n[relay]\nseed = 1.0', "relay.seed", "expected an integer"),
+        ('name = "t"', 'name = "t"\n[relay]\nseed = true', "relay.seed", "expected an integer"),
+        ('name = "t"', 'name = "t"\n[relay]\nseed = -1', "relay.seed", ">= 0"),
     ],
 )
 def test_error_messages_name_the_key_path(tmp_path, old, new, key, word):
@@ -224,6 +231,26 @@ def test_nonexistent_file(tmp_path):
     with pytest.raises(ProblemFileError, match="no such problem file") as info:
         load_problem(f)
     assert str(f) in str(info.value)
+
+
+def test_relay_seed_is_kept_an_integer(tmp_path):
+    p = load_problem(write(tmp_path, BASE.replace('name = "t"', 'name = "t"\n[relay]\nseed = 7\nhigh = 2', 1)))
+    assert dict(p.relay) == {"seed": 7, "high": 2.0} and isinstance(dict(p.relay)["seed"], int)
+
+
+def test_non_utf8_file_is_named(tmp_path):
+    f = tmp_path / "latin1.toml"
+    f.write_bytes(BASE.replace('name = "t"', 'name = "t"  # caf\xe9', 1).encode("latin-1"))
+    with pytest.raises(ProblemFileError) as info:
+        load_problem(f)
+    msg = str(info.value)
+    assert msg.startswith(f"{f}: not UTF-8 text (byte 0xe9 at offset "), msg
+
+
+def test_directory_is_not_a_problem_file(tmp_path):
+    with pytest.raises(ProblemFileError, match="is a directory, not a problem file") as info:
+        load_problem(tmp_path)
+    assert str(info.value).startswith(f"{tmp_path}: ")
 
 
 def test_problem_file_error_is_a_value_error(tmp_path):
