@@ -155,14 +155,70 @@ def _off_axis_singularities(x: np.ndarray, n0: QuasiPolynomial, d0: QuasiPolynom
     return ok
 
 
+def divide_axis_factor(q: QuasiPolynomial, w0: float, tol: float = AXIS_TOL) -> QuasiPolynomial | None:
+    """``Q / (s^2 + w0^2)`` when Q has that factor (to ``tol``, relative), else None.
+
+    The terms of Q whose orders agree mod 2 form ``s^r`` times a polynomial in ``u = s^2``;
+    each such group is divided by ``u + w0^2`` synthetically, and must leave no remainder.
+    """
+    groups: dict[float, dict[int, float]] = {}
+    for t in q.terms:
+        r = round(t.order % 2.0, 9) % 2.0
+        groups.setdefault(r, {})[int(round((t.order - r) / 2))] = t.coef
+    out = []
+    u0 = -w0 * w0
+    for r, g in groups.items():
+        top = max(g)
+        a = [g.get(k, 0.0) for k in range(top, -1, -1)]
+        b = [a[0]]
+        for c in a[1:]:
+            b.append(c + u0 * b[-1])
+        rem = b.pop()
+        if abs(rem) > tol * sum(abs(c) * w0 ** (2 * k) for k, c in g.items()):
+            return None
+        out += [(c, r + 2 * (top - 1 - i)) for i, c in enumerate(b)]
+    p = QuasiPolynomial.from_terms(out)
+    return None if p.is_zero else p
+
+
+def deflate_axis_roots(q: QuasiPolynomial) -> tuple[QuasiPolynomial, list[float]]:
+    """``(P, [w...])`` with ``Q = P * prod (s^2 + w^2)``: every factor of Q found on the axis divided out.
+
+    Bounded: at most ``deg Q / 2`` divisions. Roots on the axis that are not such a factor
+    (a coincidence of fractional terms) stay in P.
+    """
+    p, used = q, []
+    for _ in range(int(q.degree // 2) + 1):
+        for w in axis_roots(p):
+            r = divide_axis_factor(p, float(w))
+            if r is not None:
+                p = r
+                used.append(float(w))
+                break
+        else:
+            break
+    return p, used
+
+
 def phase_crossovers_delay_free(n0: QuasiPolynomial, d0: QuasiPolynomial, notes: list[str] | None = None) -> np.ndarray:
-    """All w > 0 where ``N0/D0`` is real and <= 0 (not at poles or zeros of L on the axis)."""
-    (a, pa), (b, pb) = cross_parts(n0, d0)
+    """All w > 0 where ``N0/D0`` is real and <= 0 (not at poles or zeros of L on the axis).
+
+    Factors ``s^2 + w^2`` of N0 or D0 are divided out first: ``Im(N0 conj D0)`` is the real
+    factor ``prod (w_i^2 - w^2)`` times ``Im(M conj P)``, and the roots of the latter stay
+    well conditioned next to the pole (where the former has a double root when the pole's
+    residue is real); the factor's sign goes into the sign of ``Re L``.
+    """
+    m0, w_zero = deflate_axis_roots(n0) if not n0.is_zero else (n0, [])
+    p0, w_pole = deflate_axis_roots(d0)
+    w_fac = np.array(w_zero + w_pole)
+    (a, pa), (b, pb) = cross_parts(m0, p0)
     if not merge(b, pb)[0] and notes is not None:
         notes.append("L(jw) is real at every frequency: the phase is 0 or -180 deg on whole bands, "
                      "not at isolated crossovers; none is listed")
     x = positive_log_roots(b, pb)
-    x = x[_off_axis_singularities(x, n0, d0)]  # Im(N0 conj D0) = 0 where N0 or D0 is 0: not crossovers
+    x = x[_off_axis_singularities(x, m0, p0)]  # Im(M conj P) = 0 where M or P is 0 (axis roots left in them)
+    if w_fac.size and x.size:  # a root at a divided-out pole or zero: L is infinite or 0 there, not a crossover
+        x = x[np.min(np.abs(x[:, None] - np.log(w_fac)[None, :]), axis=1) > 1e-9]
     if x.size == 0:
         return np.exp(x)
     # the sign of Re(N0 conj D0) from its generalized polynomial, scaled (no overflow at 1e300)
@@ -173,6 +229,8 @@ def phase_crossovers_delay_free(n0: QuasiPolynomial, d0: QuasiPolynomial, notes:
         re = (np.sign(ca[nz])[:, None] * np.exp(e - e.max(axis=0))).sum(axis=0)
     else:  # Re(N0 conj D0) is identically 0 (L imaginary on the axis)
         re = np.ones(x.size)
+    for w in w_fac:  # the sign of each divided-out real factor w_i^2 - w^2
+        re = re * np.sign(2 * math.log(w) - 2 * x)
     neg = x[re <= 0]
     return _representable(neg, "phase crossover(s)", notes if notes is not None else [])
 
