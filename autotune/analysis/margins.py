@@ -440,7 +440,7 @@ def _margins(loop: FractionalTF, sensitivity: bool) -> tuple[Margins, float | No
     ms = math.nan if math.isnan(smin) else (1.0 / smin if smin > 0 else math.inf)
     if poles_w.size:  # what a GM means here: the gains k > 0 that keep k L stable
         ranges = _stable_gain_ranges(loop, gm_all, tail)
-        notes.append("gains k > 0 with k L closed-loop stable: " + _format_ranges(ranges))
+        notes.append("gains k > 0 with k L closed-loop stable: " + _format_ranges(ranges, tail))
     gm_db = 20.0 * math.log10(gm) if gm not in (0.0, math.inf) else (math.inf if gm == math.inf else -math.inf)
     return Margins(
         gm_abs=gm, gm_db=gm_db, wpc_rad_s=w_pc, pm_deg=pm, wgc_rad_s=w_gc, ms=ms, wms_rad_s=wms,
@@ -489,7 +489,11 @@ def _stable_gain_ranges(loop: FractionalTF, gm_all, tail_gain: float | None) -> 
     return out
 
 
-def _format_ranges(ranges: list[tuple[float, float]]) -> str:
+def _format_ranges(ranges: list[tuple[float, float]], tail_gain: float | None = None) -> str:
+    if tail_gain is not None:  # dead time: the crossover search covers the gains up to 1/tail_gain only
+        text = ", ".join(f"({lo:.6g}, {hi:.6g})" for lo, hi in ranges) or "none"
+        return f"{text} (dead time: gains above {1 / tail_gain:.6g} not searched; phase crossovers are listed " \
+               f"while |L| >= {tail_gain:g})"
     if not ranges:
         return "none (unstable for every gain)"
     if ranges == [(0.0, math.inf)]:
