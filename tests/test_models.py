@@ -495,8 +495,10 @@ def test_parse_limits_are_checked_before_the_work():
         FractionalTF.parse("(" * (parse.MAX_DEPTH + 1) + "s+1" + ")" * (parse.MAX_DEPTH + 1))
     with pytest.raises(ParseError, match="nested deeper"):  # far beyond Python's recursion limit
         FractionalTF.parse("(" * 9000 + "s" + ")" * 9000)
-    g = FractionalTF.parse(f"1/(0.01 s + 1)^{parse.MAX_POWER}")
-    assert g.den.degree == parse.MAX_POWER and g.num.degree == 0
+    g = FractionalTF.parse(f"1/(0.5 s + 1)^{parse.MAX_POWER}")
+    assert g.den.degree == parse.MAX_POWER and len(g.den.terms) == parse.MAX_POWER + 1
+    lead, const = g.den.terms[0].coef, g.den.terms[-1].coef
+    assert lead == pytest.approx(0.5**parse.MAX_POWER, rel=1e-12) and const == 1.0
     with pytest.raises(ParseError, match=f"power {parse.MAX_POWER + 1} exceeds the limit {parse.MAX_POWER}"):
         FractionalTF.parse(f"(s+1)^{parse.MAX_POWER + 1}")
     with pytest.raises(ParseError, match="exceeds the limit"):  # was range(int(1e300)): a hang
@@ -505,6 +507,13 @@ def test_parse_limits_are_checked_before_the_work():
         FractionalTF.parse("1" + "+1" * parse.MAX_LENGTH)
     with pytest.raises(ParseError, match=f"at most {parse.MAX_TERMS}"):
         FractionalTF.parse("(s^0.1 + s^0.1234567 + s^0.1765432 + s^0.1913579 + s^0.2312345)^60")
+
+
+@pytest.mark.parametrize("text", ["1/(0.01 s + 1)^200", "1e-200*1e-200/(s+1)", "1/(1e-200 s + 1) + 1/(1e-200 s + 1)"])
+def test_parse_refuses_an_expansion_that_underflows(text):
+    """(0.01 s + 1)^200 has a leading coefficient 1e-400: it used to vanish, leaving a degree-176 plant."""
+    with pytest.raises(ParseError, match="multiplying out underflows double precision"):
+        FractionalTF.parse(text)
 
 
 def test_parse_messages_are_short_and_exp_minus_s_is_a_unit_delay():

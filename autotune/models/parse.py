@@ -23,6 +23,7 @@ Beyond a limit: a :class:`~autotune.errors.ParseError` naming it.
 from __future__ import annotations
 
 import re
+import sys
 
 from autotune.errors import ModelError, ParseError
 from autotune.models.fractional_tf import FractionalTF
@@ -82,7 +83,26 @@ class _Parser:
         if bound > MAX_TERMS * MAX_TERMS // 2:
             raise ParseError(f"in {self.text} at position {pos}: the product would expand to up to {bound} terms "
                              f"(at most {MAX_TERMS} in a numerator or denominator)")
-        return self._check_size(a / b if divide else a * b, pos)
+        out = self._check_size(a / b if divide else a * b, pos)
+        bn_, bd_ = (b.den, b.num) if divide else (b.num, b.den)
+        self._check_exact(((a.num, bn_), (a.den, bd_)), out, pos)
+        return out
+
+    def _check_exact(self, factors, out: FractionalTF, pos: int) -> None:
+        """Multiplying out must not underflow: a subnormal coefficient (digits lost), an extreme term lost
+        to 0 (the span of orders of a product is the sum of the spans; no cancellation can remove it) or
+        a zero product of nonzero factors."""
+        def span(q):
+            return q.degree - q.lowest_order
+
+        for (x, y), got in zip(factors, (out.num, out.den)):
+            if x.is_zero or y.is_zero:
+                continue
+            lost = got.is_zero or abs(span(got) - span(x) - span(y)) > 1e-9
+            if lost or min(abs(t.coef) for t in got.terms) < sys.float_info.min:
+                raise ParseError(f"in {self.text} at position {pos}: multiplying out underflows double precision "
+                                 f"(a coefficient below {sys.float_info.min:.3g}); the expanded polynomial would be wrong. "
+                                 "Rescale time (e.g. ms instead of s) or lower the power")
 
     def peek(self):
         return self.toks[self.i]
@@ -114,7 +134,12 @@ class _Parser:
             if bound > MAX_TERMS * MAX_TERMS // 2 or len(tf.den.terms) * len(rhs.den.terms) > MAX_TERMS * MAX_TERMS // 2:
                 raise ParseError(f"in {self.text} at position {pos}: the sum would expand to too many terms "
                                  f"(at most {MAX_TERMS} in a numerator or denominator)")
-            tf = self._check_size(tf + rhs if op == "+" else tf - rhs, pos)
+            out = self._check_size(tf + rhs if op == "+" else tf - rhs, pos)
+            # the denominator is the product of both; the numerator may cancel, so only its coefficients are checked
+            self._check_exact(((tf.den, rhs.den),), FractionalTF(out.den, out.den), pos)
+            if not out.num.is_zero and min(abs(t.coef) for t in out.num.terms) < sys.float_info.min:
+                self._check_exact(((out.num, out.num),), FractionalTF(out.num, out.den), pos)
+            tf = out
         return tf
 
     def _starts_factor(self) -> bool:

@@ -147,6 +147,10 @@ CASES = [
                 timeout_s=10),
     raises_case("msg-parse-term-explosion", _parse("(s^0.1+s^0.1234567+s^0.1765432+s^0.1913579+s^0.2312345)^60"), ParseError,
                 r"terms \(at most 1000", timeout_s=20, memory_mb=500),
+    raises_case("msg-parse-expansion-underflow", _parse("1/(0.01 s + 1)^200"), ParseError,
+                r"multiplying out underflows double precision"),  # before: a degree-176 plant, silently
+    raises_case("msg-parse-product-underflow", _parse("1e-200*1e-200/(s+1)"), ParseError,
+                r"underflows"),  # before: the zero plant
     raises_case("msg-parse-too-long", _parse("1+" * 10000 + "1"), ParseError, r"longer than 20000 characters"),
     value_case("msg-parse-error-is-short", lambda: _message(_parse("1+" * 4000 + "x")),
                lambda m: "cannot read" in m and len(m) < 300 and "\n" not in m),
