@@ -111,8 +111,8 @@ def compile_problem(problem: Problem) -> PlainProblem:
         try:
             ev = evaluate(problem, c, "search")
             dist = stability_distance(problem, c, ev.stable)
-        except AnalysisError as exc:  # the analysis cannot vouch for this point: infeasible here
-            stats.errors.append((c, str(exc)))
+        except ArithmeticError as exc:  # AnalysisError, or an overflow inside an analysis: infeasible here
+            stats.errors.append((c, str(exc) if isinstance(exc, AnalysisError) else f"{type(exc).__name__}: {exc}"))
             out = (2.0 * worst[0] + 1.0, np.ones(n_g))
         else:
             if not ev.stable:
@@ -350,7 +350,7 @@ def _stable_point_scan(plant, lam: float, box) -> tuple[FOPID | None, int]:
             try:
                 if closed_loop_stability(loop(FOPID(float(x), float(y), lam), plant)).stable:
                     return FOPID(float(x), float(y), lam), tests
-            except AnalysisError:
+            except ArithmeticError:
                 continue
     return None, tests
 
@@ -424,8 +424,9 @@ def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None =
         nonlocal best
         try:
             ev, active = _certify(problem, c)
-        except AnalysisError as exc:
-            cert_errors.append(f"C(s) = {c}: {exc}")
+        except ArithmeticError as exc:  # AnalysisError (or an overflow): this candidate has no certificate
+            cert_errors.append(f"C(s) = {c}: {exc}" if isinstance(exc, AnalysisError)
+                               else f"C(s) = {c}: {type(exc).__name__}: {exc}")
             return
         key = (not ev.feasible, not ev.stable, ev.max_violation if not ev.feasible else ev.objective)
         if best is None or key < best[0]:
@@ -487,7 +488,7 @@ def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None =
     for cu in unbounded:
         try:
             evu = ev if cu is c else evaluate(problem, cu, "certify")
-        except AnalysisError:
+        except ArithmeticError:
             continue
         if evu.stable and evu.objective == -math.inf and evu.max_violation <= 1e-9:
             c, ev, status = cu, evu, Status.UNBOUNDED
@@ -506,6 +507,10 @@ def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None =
         else:  # the scan could not vouch for the whole box: no stable design found, not "none exists"
             status = Status.INFEASIBLE
             notes.append(f"no stabilising design found (not proved absent): {evidence}")
+    elif ev.feasible and status == Status.INFEASIBLE:
+        status = Status.FAILURE
+        notes.append("the solver stopped with 'infeasible', but the certificate finds its point feasible "
+                     "(not claimed optimal)")
     elif not ev.feasible:
         if status == Status.SUCCESS:
             status = Status.INFEASIBLE

@@ -162,9 +162,11 @@ def test_nan_in_a_constraint_metric_is_not_feasible(monkeypatch):
 
 
 # ---------------------------------------------------------------- analysis errors mid-run
-def test_an_analysis_error_at_one_point_is_an_infeasible_point(monkeypatch):
-    """An AnalysisError in the search at small Ki counts as infeasible there (and in the notes); the run
-    goes on and the answer's certificate is the exact one."""
+@pytest.mark.parametrize("error", [AnalysisError("could not bound the characteristic function near s = 0"),
+                                   OverflowError(34, "Numerical result out of range")])
+def test_an_analysis_error_at_one_point_is_an_infeasible_point(monkeypatch, error):
+    """An AnalysisError (or an overflow inside an analysis) in the search at small Ki counts as infeasible
+    there (and in the notes); the run goes on and the answer's certificate is the exact one."""
     import autotune.tune as tune_mod
 
     real = tune_mod.evaluate
@@ -173,7 +175,7 @@ def test_an_analysis_error_at_one_point_is_an_infeasible_point(monkeypatch):
     def flaky(problem_, c, fidelity="certify"):
         if fidelity == "search" and c.ki < 1.0:
             raised.append(c.ki)
-            raise AnalysisError("could not bound the characteristic function near s = 0")
+            raise error
         return real(problem_, c, fidelity)
 
     monkeypatch.setattr(tune_mod, "evaluate", flaky)
