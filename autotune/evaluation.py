@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 
 from autotune.analysis.margins import Margins, margins
-from autotune.analysis.metrics import ise_parseval, response_metrics
+from autotune.analysis.metrics import ise_parseval, metric_step_s, response_metrics
 from autotune.analysis.simulate import simulate
 from autotune.analysis.stability import closed_loop_stability
 from autotune.errors import AnalysisError, AutotuneError
@@ -89,16 +89,19 @@ def metric_value(name: str, problem: Problem, c: FOPID, m: Margins, cache: dict,
     which = "load" if name.endswith("_load") else "setpoint"
     if which not in cache:
         if fidelity == "search":
-            resp = simulate(g, c, which, problem.horizon_s, _SEARCH_DT_S, "stepping")
+            resp = simulate(g, c, which, problem.horizon_s, metric_step_s(g, c, problem.horizon_s, _SEARCH_DT_S),
+                            "stepping")  # the step refined where the loop's fastest mode needs it
         else:  # the reference method (inverse Laplace), only for the signals the metrics need
             from autotune.analysis.timeresp import reference_response
 
             wanted = _signals_needed(names or (name,), which)
             try:
-                resp = reference_response(g, c, which, problem.horizon_s, _CERTIFY_DT_S,
+                resp = reference_response(g, c, which, problem.horizon_s,
+                                          metric_step_s(g, c, problem.horizon_s, _CERTIFY_DT_S),
                                           signals=wanted or ("y", "e", "u"))
             except AnalysisError:  # e.g. a Kd term the reference mode cannot take: the fine stepping mode
-                resp = simulate(g, c, which, problem.horizon_s, _CERTIFY_DT_S / 10, "stepping")
+                resp = simulate(g, c, which, problem.horizon_s,
+                                metric_step_s(g, c, problem.horizon_s, _CERTIFY_DT_S / 10), "stepping")
         cache[which] = response_metrics(resp)
     rm = cache[which]
     if name in ("overshoot_pct", "rise_time_s", "settling_time_s"):

@@ -206,6 +206,7 @@ def _certified_grid_roots(c: list[float], p: list[float], per_decade: int = 8, r
         todo &= ~halt
         m = mid[todo]
         left, right = np.concatenate([left[todo], m]), np.concatenate([m, right[todo]])
+    resolved = resolved or left.size == 0  # the last round may have settled every cell
     if stuck:
         _raise_if_noise_band(np.concatenate([a for a, _ in stuck]), np.concatenate([b for _, b in stuck]))
     if not resolved or stuck:

@@ -18,22 +18,18 @@ import numpy as np
 from autotune.errors import AnalysisError
 
 
-def talbot(F: Callable[[np.ndarray], np.ndarray], t_s, n_nodes: int = 32) -> np.ndarray:
-    """``f(t) = L^-1[F](t)`` for ``t > 0`` by the fixed Talbot method (vectorized over t)."""
+def talbot(F: Callable[[np.ndarray], np.ndarray], t_s, n_nodes: int = 32, chunk: int = 2048) -> np.ndarray:
+    """``f(t) = L^-1[F](t)`` for ``t > 0`` by the fixed Talbot method (vectorized over t, in chunks
+    of ``chunk`` times so the memory stays a few MB whatever the number of samples)."""
     t = np.asarray(t_s, dtype=float)
     if np.any(t <= 0):
         raise AnalysisError("talbot: t must be > 0")
-    M = int(n_nodes)
-    k = np.arange(1, M)
-    theta = k * math.pi / M
-    cot = np.cos(theta) / np.sin(theta)
-    sigma = theta + (theta * cot - 1.0) * cot
-    r = (2.0 * M / (5.0 * t))[:, None]
-    s = r * theta[None, :] * (cot[None, :] + 1j)
-    val = F(s.ravel()).reshape(s.shape)
-    first = 0.5 * np.real(F(r[:, 0].astype(complex)) * np.exp(r[:, 0] * t))
-    terms = np.real(np.exp(t[:, None] * s) * val * (1.0 + 1j * sigma[None, :]))
-    return (r[:, 0] / M) * (first + terms.sum(axis=1))
+    out = np.empty(t.shape)
+    flat_t, flat_out = t.ravel(), out.reshape(-1)
+    for lo in range(0, flat_t.size, chunk):
+        s, w = talbot_nodes(flat_t[lo:lo + chunk], n_nodes)
+        flat_out[lo:lo + chunk] = np.real(np.sum(w * F(s.ravel()).reshape(s.shape), axis=1))
+    return out
 
 
 def talbot_nodes(x_s: np.ndarray, n_nodes: int = 32) -> tuple[np.ndarray, np.ndarray]:

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from autotune.analysis.stepping import stepping_linear, stepping_saturated
-from autotune.analysis.timeresp import INPUTS, TimeResponse, _check_grid, reference_response
+from autotune.analysis.timeresp import (GROWTH_NOTE, INPUTS, STEP_LIMIT, TimeResponse, _check_grid, fastest_mode_rad_s, grid_note,
+                                        reference_response, step_resolves)
 from autotune.errors import ModelError
 from autotune.models.controllers import FOPID
 from autotune.models.fractional_tf import FractionalTF
@@ -41,13 +44,68 @@ def simulate(plant: FractionalTF, controller: FOPID, which: str = "setpoint", t_
             raise ModelError("a saturated actuator is nonlinear: use method='stepping'")
         return reference_response(plant, controller, which, t_final_s, dt_s)
     t = _check_grid(t_final_s, dt_s)
-    label = f"stepping (FOH-exact blocks, h = {dt_s:g} s, second order)"
-    if saturation is None:
-        y, u, e, r = stepping_linear(plant, controller, which, t, signals)
-        return TimeResponse(t, r, y, u, e, which, label)
-    lo, hi = (float(v) for v in saturation)
-    y, u, e, r = stepping_saturated(plant, controller, which, t, lo, hi, anti_windup, tracking_time_s, signals)
-    return TimeResponse(t, r, y, u, e, which, label + f"; u in [{lo:g}, {hi:g}], anti-windup {anti_windup}")
+    w_fast = check_step(plant, controller, float(t[1] - t[0]))
+    label = f"stepping (FOH-exact blocks, h = {t[1] - t[0]:g} s, second order)"
+    notes = grid_note(t_final_s, dt_s)
+    with np.errstate(over="ignore", invalid="ignore"):   # an unstable loop overflows: cut below, with a note
+        if saturation is None:
+            y, u, e, r = stepping_linear(plant, controller, which, t, signals)
+        else:
+            lo, hi = (float(v) for v in saturation)
+            y, u, e, r = stepping_saturated(plant, controller, which, t, lo, hi, anti_windup, tracking_time_s,
+                                            signals)
+            label += f"; u in [{lo:g}, {hi:g}], anti-windup {anti_windup}"
+    t, r, y, u, e, more = finite_prefix(t, r, y, u, e, _unstable(plant, controller))
+    return TimeResponse(t, r, y, u, e, which, label, None, None, notes + more, w_fast)
+
+
+def check_step(plant: FractionalTF, controller: FOPID, dt_s: float) -> float:
+    """``fastest_mode_rad_s`` of the loop, after checking that the step ``dt_s`` resolves it (else a
+    typed error that names dt_s and the step that would do)."""
+    w_fast = fastest_mode_rad_s(plant, controller)
+    if not step_resolves(dt_s, w_fast):
+        need = STEP_LIMIT / w_fast if w_fast > 0 else 0.0
+        raise ModelError(
+            f"dt_s = {dt_s:g} s (--dt) is too coarse for this loop: its fastest closed-loop mode is ~{w_fast:.3g} "
+            f"rad/s (|L(jw)| >= 1/2 up to there) and dt_s * w must be <= {STEP_LIMIT:g}; use dt_s <= {need:.3g} s")
+    return w_fast
+
+
+#: a sample above this is treated as an overflow (the next products would leave the float range)
+_OVERFLOW = 1e300
+
+
+def finite_prefix(t, r, y, u, e, unstable=None):
+    """Cut the signals before the first sample that is not finite (or beyond ``_OVERFLOW``), with a note;
+    a response whose last quarter exceeds 10 times its first (and the inputs) says that it grows when
+    ``unstable()`` (the exact stability test, run only then) confirms it."""
+    bad = ~(np.isfinite(y) & np.isfinite(u) & np.isfinite(e))
+    bad |= (np.abs(y) > _OVERFLOW) | (np.abs(u) > _OVERFLOW) | (np.abs(e) > _OVERFLOW)
+    notes = ()
+    if bad.any():
+        k = int(np.argmax(bad))
+        if k < 2:
+            raise ModelError("the response is not finite from its first samples on; nothing to report")
+        notes = (f"{GROWTH_NOTE} (an unstable loop) and overflows the float range after "
+                 f"t = {t[k - 1]:.6g} s: truncated there",)
+        t, r, y, u, e = t[:k], r[:k], y[:k], u[:k], e[:k]
+    elif unstable is not None:
+        q = max(len(t) // 4, 1)
+        early = max(float(np.max(np.abs(y[:q]))), float(np.max(np.abs(u[:q]))), 1.0)
+        late = max(float(np.max(np.abs(y[-q:]))), float(np.max(np.abs(u[-q:]))))
+        if late > 10 * early and unstable():   # the stability test only when the samples look like growth
+            notes = (f"{GROWTH_NOTE} (an unstable loop): |y|, |u| reach {late:.3g} at "
+                     f"t = {t[-1]:.6g} s",)
+    return t, r, y, u, e, notes
+
+
+def _unstable(plant: FractionalTF, controller: FOPID):
+    def test() -> bool:
+        from autotune.analysis.stability import closed_loop_stability
+
+        return not closed_loop_stability(controller.tf().series(plant)).stable
+
+    return test
 
 
 def oustaloup_response(plant: FractionalTF, controller: FOPID, which: str, t_final_s: float, dt_s: float,
@@ -61,6 +119,7 @@ def oustaloup_response(plant: FractionalTF, controller: FOPID, which: str, t_fin
     from autotune.models.oustaloup import approximate_controller, approximate_tf
 
     t = _check_grid(t_final_s, dt_s)
+    check_step(plant, controller, float(t[1] - t[0]))
     c = approximate_controller(controller, w_lo_rad_s, w_hi_rad_s, n)
     _, _, delay = plant.split_delay()
     g = approximate_tf(plant, w_lo_rad_s, w_hi_rad_s, n, pade_order=pade_order if delay else None)
@@ -77,4 +136,5 @@ def oustaloup_response(plant: FractionalTF, controller: FOPID, which: str, t_fin
     y = control.forced_response(sys_y, t, inp).outputs
     u = control.forced_response(sys_u, t, inp).outputs
     note = f"APPROXIMATE: controller {c.note}; plant {g.note}"
-    return TimeResponse(t, r, y, u, r - y, which, "python-control on an Oustaloup realisation", note)
+    return TimeResponse(t, r, y, u, r - y, which, "python-control on an Oustaloup realisation", note,
+                        notes=grid_note(t_final_s, dt_s))

@@ -297,6 +297,57 @@ def stepping_linear(plant: FractionalTF, controller: FOPID, which: str, t_s: np.
     else:
         kc, cc = np.zeros(n + 1), np.zeros(n + 1)
     r, d, dout = input_signals(which, n, signals)
+    y, u, e = _solve_linear(kg, cg, kc, cc, kp, ki, r, d, dout, None)
+    if _grows(y, u, r, d, dout) or _rounding(kg, kc, kp, ki, y, u, e, r, d, dout, 0.0, h) > ROUNDING_LIMIT:
+        # an unstable loop (or plant): the FFT products err by ~1e-16 of the largest (latest) sample
+        # everywhere, which swamps the early samples. Weight every sequence by e^{-sigma t} (convolutions
+        # commute with it) so the weighted solution stays O(1), solve, and unweight.
+        y, u, e, sigma = _weighted_solve(kg, cg, kc, cc, kp, ki, r, d, dout, h)
+        worst = _rounding(kg, kc, kp, ki, y, u, e, r, d, dout, sigma, h)
+        if worst > ROUNDING_LIMIT:
+            raise AnalysisError(
+                f"the stepping mode would carry rounding errors up to {worst:.2g} (relative) over t_final_s = "
+                f"{t_s[-1]:g} s: the plant's convolution kernels grow faster than the closed-loop response "
+                "(open-loop unstable); shorten t_final_s (or use method='reference' for a delay-free loop)")
+    return y, u, e, r
+
+
+#: the relative rounding error the linear stepping accepts at any sample (a priori bound, see below)
+ROUNDING_LIMIT = 1e-6
+
+
+def _rounding(kg, kc, kp, ki, y, u, e, r, d, dout, sigma, h) -> float:
+    """A bound on the FFT rounding at every sample: ``eps log2(N) |k|_2 |x|_2`` of the weighted
+    sequences (Cauchy-Schwarz on each product), unweighted, against the response's envelope so far
+    (its running maximum: zero crossings of a growing oscillation are not a loss). It is small
+    unless the plant is open-loop unstable (kernels growing faster than the closed-loop response:
+    the convolutions then cancel ``e^{(a - b) T}``, a loss no weighting removes). Returns the worst
+    relative bound; about 0.1 ms per 4000 samples."""
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+        x = np.maximum(np.maximum(np.abs(y), np.abs(u)), np.abs(e))
+        bad = ~(x <= 1e300)
+        n = int(np.argmax(bad)) if bad.any() else len(y)   # beyond: an overflow, cut and reported by the caller
+        if n < 2:
+            return 0.0
+        x, kg, kc = x[:n], kg[:n], kc[:n]
+        scale = max(float(np.max(np.abs(r))), float(np.max(np.abs(d))), float(np.max(np.abs(dout))), 1e-300)
+        c = np.finfo(float).eps * math.log2(2 * n)
+        if sigma == 0.0:   # unweighted (the common, stable case): the bound is one number over the smallest envelope
+            k_norm = float(np.linalg.norm(kg)) * (1.0 + abs(kp) + abs(ki) * float(np.linalg.norm(kc)))
+            return c * k_norm * float(np.linalg.norm(x)) / max(float(x[0]), scale)
+        w = np.exp(-sigma * np.arange(n) * h)
+        k_norm = float(np.linalg.norm(kg * w)) * (1.0 + abs(kp) + abs(ki) * float(np.linalg.norm(kc * w)))
+        bound = c * k_norm * float(np.linalg.norm(x * w)) / w
+        rel = bound / np.maximum(np.maximum.accumulate(x), scale)   # against the envelope so far
+    return float(np.max(rel))
+
+
+def _solve_linear(kg, cg, kc, cc, kp, ki, r, d, dout, weight):
+    """The FFT solution of the linear loop; with ``weight`` (``w_n = e^{-sigma t_n}``) every sequence is
+    weighted and the result returned weighted too."""
+    if weight is not None:
+        kg, cg, kc, cc, r, d, dout = (x * weight for x in (kg, cg, kc, cc, r, d, dout))
+    n = len(r) - 1
     D0 = kg[0] + cg[0]                             # y_0 = D0 (u_0 + d_0): direct feedthrough
     e0 = (r[0] - dout[0] - D0 * d[0]) / (1.0 + D0 * kp)
     u0 = kp * e0 + ki * (kc[0] + cc[0]) * e0
@@ -309,7 +360,55 @@ def stepping_linear(plant: FractionalTF, controller: FOPID, which: str, t_s: np.
     e = _conv(series_inverse(A, n + 1), rhs, n + 1)
     u = kp * e + ki * (sp.back(f_kc * sp.spec(e)) + cc * e[0])
     y = sp.back(f_kg * sp.spec(u + d)) + cg * (u[0] + d[0]) + dout
-    return y, u, e, r
+    return y, u, e
+
+
+def _grows(y, u, r, d, dout) -> bool:
+    """Not finite, or the last quarter above 1e6 times the inputs' scale: the loop is unstable."""
+    if not (np.all(np.isfinite(y)) and np.all(np.isfinite(u))):
+        return True
+    q = max(len(y) // 4, 1)
+    scale = max(float(np.max(np.abs(r))), float(np.max(np.abs(d))), float(np.max(np.abs(dout))), 1e-300)
+    return max(float(np.max(np.abs(y[-q:]))), float(np.max(np.abs(u[-q:])))) > 1e6 * scale
+
+
+def _weighted_solve(kg, cg, kc, cc, kp, ki, r, d, dout, h):
+    """Solve with the weight ``e^{-sigma t}``, sigma found from the solution itself (at most 6 passes):
+    from the largest finite prefix, then raised until the weighted solution stays below 1e3 of the inputs
+    and lowered while it decays over the second half (sigma should match the growth rate)."""
+    n = len(r) - 1
+    t = np.arange(n + 1) * h
+    scale = max(float(np.max(np.abs(r))), float(np.max(np.abs(d))), float(np.max(np.abs(dout))), 1e-300)
+    m = n
+    while True:   # a finite prefix (the scheme is causal: a prefix solves the first samples)
+        yp, up, _ = _solve_linear(kg[:m + 1], cg[:m + 1], kc[:m + 1], cc[:m + 1], kp, ki, r[:m + 1], d[:m + 1],
+                                  dout[:m + 1], None)
+        if (np.all(np.isfinite(yp)) and np.all(np.isfinite(up))) or m <= 8:
+            break
+        m //= 8
+    peak = max(float(np.max(np.abs(yp))), float(np.max(np.abs(up))), scale) if np.all(np.isfinite(yp)) else 1e300
+    sigma = max(math.log(peak / scale), 0.0) / max(t[m], h) + 1.0 / max(t[-1], h)
+    for _ in range(6):
+        with np.errstate(under="ignore"):
+            weight = np.exp(-sigma * t)
+        yw, uw, ew = _solve_linear(kg, cg, kc, cc, kp, ki, r, d, dout, weight)
+        top = max(float(np.max(np.abs(yw))), float(np.max(np.abs(uw)))) if np.all(np.isfinite(yw)) else math.inf
+        if not top <= 1e3 * scale:    # still growing: raise sigma
+            sigma += (math.log(top / scale) if math.isfinite(top) else 700.0) / max(t[-1], h)
+            continue
+        # decaying too fast (sigma above the growth rate loses e^{(sigma - rate) T} to rounding): refit the
+        # rate from the weighted envelope over the second half
+        env = np.maximum.accumulate(np.maximum(np.abs(yw), np.abs(uw))[::-1])[::-1]   # max over [t, T]
+        half = n // 2
+        if env[half] > 0 and env[-1] > 0:
+            drop = math.log(env[half] / env[-1]) / max(t[-1] - t[half], h)
+            if drop * t[-1] > 2.0:
+                sigma = max(sigma - drop, 0.0)
+                continue
+        break
+    with np.errstate(over="ignore", invalid="ignore"):
+        grow = np.exp(sigma * t)
+        return yw * grow, uw * grow, ew * grow, sigma
 
 
 # ----- loops with a saturated actuator -------------------------------------------------------

@@ -13,6 +13,7 @@ Methods:
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -42,6 +43,8 @@ class TimeResponse:
     approximation: str | None = None
     error_estimate: float | None = None
     notes: tuple[str, ...] = field(default=())
+    #: a bound on the loop's fastest closed-loop mode (rad/s), when known: metrics check the step against it
+    fastest_mode_rad_s: float | None = None
 
     def __post_init__(self):
         for name in ("t_s", "r", "y", "u", "e"):
@@ -54,16 +57,53 @@ class TimeResponse:
         return float(self.t_s[-1])
 
 
-def _check_grid(t_final_s: float, dt_s: float) -> np.ndarray:
+#: the memory a time response may take: every step count is checked against it BEFORE allocating
+MEMORY_LIMIT_BYTES = 2_000_000_000
+#: measured peak memory per sample (stepping 290-320 B, saturated 250 B, reference ~300 B with the
+#: Talbot rule evaluated in chunks), rounded up
+BYTES_PER_STEP = 400
+
+
+def check_steps(n_steps: int, what: str = "the time grid") -> None:
+    """Raise a typed error when ``n_steps`` samples would need more than ``MEMORY_LIMIT_BYTES``."""
+    need = float(n_steps) * BYTES_PER_STEP
+    if need > MEMORY_LIMIT_BYTES:
+        raise ModelError(f"{what}: {n_steps:.4g} steps need {need / 1e9:.3g} GB; the limit is "
+                         f"{MEMORY_LIMIT_BYTES / 1e9:g} GB ({MEMORY_LIMIT_BYTES // BYTES_PER_STEP:.3g} steps): "
+                         "choose a larger dt_s (--dt) or a shorter t_final_s (--t-final)")
+
+
+def grid_steps(t_final_s: float, dt_s: float) -> tuple[int, bool]:
+    """``(n, exact)``: the number of steps of ``dt_s`` to ``t_final_s`` (rounded up), and whether
+    ``t_final_s`` is a multiple of ``dt_s`` (to 1e-9 relative). Validates both, and the cap."""
     for name, v in (("t_final_s", t_final_s), ("dt_s", dt_s)):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not math.isfinite(v) or v <= 0:
             raise ModelError(f"{name} must be a finite number > 0, got {v!r}")
-    n = int(round(t_final_s / dt_s))
-    if n < 1:
-        raise ModelError(f"dt_s = {dt_s:g} exceeds t_final_s = {t_final_s:g}")
-    if n > 20_000_000:
-        raise ModelError(f"{n} steps requested; at most 2e7")
-    return np.arange(n + 1) * dt_s
+    k = float(t_final_s) / float(dt_s)
+    check_steps(k)
+    n = int(round(k))
+    exact = n >= 1 and abs(k - n) <= 1e-9 * max(k, 1.0)
+    if not exact:
+        n = int(math.ceil(k))
+    return n, exact
+
+
+def _check_grid(t_final_s: float, dt_s: float) -> np.ndarray:
+    """The uniform grid ``0, h, ..., t_final_s`` with ``h = dt_s``; when ``t_final_s`` is not a multiple
+    of ``dt_s`` (or ``dt_s > t_final_s``) the step is reduced to ``t_final_s / ceil(t_final_s / dt_s)``
+    so the grid ends exactly at ``t_final_s`` (:func:`grid_note` says so)."""
+    n, exact = grid_steps(t_final_s, dt_s)
+    if exact:
+        return np.arange(n + 1) * float(dt_s)
+    return np.arange(n + 1) * (float(t_final_s) / n)
+
+
+def grid_note(t_final_s: float, dt_s: float) -> tuple[str, ...]:
+    n, exact = grid_steps(t_final_s, dt_s)
+    if exact:
+        return ()
+    return (f"t_final_s = {t_final_s:g} is not a multiple of dt_s = {dt_s:g}: the step was reduced to "
+            f"{t_final_s / n:.6g} s ({n} steps) so the grid ends at t_final_s",)
 
 
 @dataclass(frozen=True)
@@ -93,14 +133,69 @@ def _at0(qp: QuasiPolynomial) -> float:
     return sum(t.coef for t in qp.terms if t.order == 0.0)
 
 
+#: the step must resolve the loop's fastest closed-loop mode: ``dt_s * w_fast <= STEP_LIMIT`` with
+#: ``w_fast`` from :func:`fastest_mode_rad_s`. Measured on ``K + K/s`` with ``1/(s+1)`` (exact
+#: ``y = 1 - e^{-K t}``, ``w_fast = 2K``): the stepping mode errs 3e-4 of the step at dt K = 0.1
+#: (dt w_fast = 0.2), 3.5e-2 at dt K = 1 and 67 % (a false overshoot) at dt K = 10.
+STEP_LIMIT = 0.2
+
+
+@functools.lru_cache(maxsize=512)   # metrics, simulate and the tuner ask for the same loop several times
+def fastest_mode_rad_s(plant: FractionalTF, controller: FOPID) -> float:
+    """A bound on the loop's fastest closed-loop mode (rad/s): the highest frequency where
+    ``|L(jw) - L(inf)| >= 1/2`` (the feedback moves the poles only where the loop gain is not small;
+    beyond, closed-loop poles sit on open-loop ones, which the stepping mode treats exactly). On a
+    grid of 10 points per decade over :func:`analysis_band` (the next grid point is returned) and by
+    the loop's own power law beyond it; 0 for a zero loop. About 0.2-1 ms (cached per loop)."""
+    from autotune.analysis.frequency import analysis_band
+
+    loop = controller.tf().series(plant)
+    n, d = loop.num.without_delay(), loop.den.without_delay()
+    if n.is_zero:
+        return 0.0
+    l_inf = _lead(n) / _lead(d) if abs(n.degree - d.degree) < 1e-12 else 0.0
+    lo, hi = analysis_band(n, d, extra=[1.0])
+    w = np.geomspace(lo, hi, max(int(10 * math.log10(hi / lo)), 2) + 1)
+    with np.errstate(all="ignore"):
+        mag = np.abs(n.at_jw(w) / d.at_jw(w) - l_inf)
+    above = np.nonzero(~(mag < 0.5))[0]           # NaN (overflow) counts as not small
+    if above.size == 0:
+        return 0.0
+    i = int(above[-1])
+    if i < w.size - 1:
+        return float(w[i + 1])
+    slope = math.log(mag[-1] / mag[-2]) / math.log(w[-1] / w[-2]) if mag[-2] > 0 and np.isfinite(mag[-2:]).all() else 0.0
+    if not slope < -1e-3:
+        return math.inf
+    return float(w[-1] * (2.0 * mag[-1]) ** (-1.0 / slope))
+
+
+#: how a response that grows without bound says so (its first note); metrics refuse such a response
+GROWTH_NOTE = "the response grows without bound"
+
+
+def step_resolves(dt_s: float, w_fast_rad_s: float) -> bool:
+    return dt_s * w_fast_rad_s <= STEP_LIMIT * (1 + 1e-9)
+
+
 def reference_response(
     plant: FractionalTF, controller: FOPID, which: str = "setpoint", t_final_s: float = 20.0,
     dt_s: float = 1e-3, n_nodes: int = 32, signals: tuple[str, ...] = ("y", "e", "u"),
 ) -> TimeResponse:
     """Step response by inverse Laplace, exact modes plus a Talbot remainder (delay-free loops).
 
-    ``signals``: which of y, e, u to compute (the others are NaN), to save time.
+    ``signals``: which of y, e, u to compute (the others are NaN), to save time. The samples are
+    exact whatever ``dt_s``; the response carries :func:`fastest_mode_rad_s` so metrics computed
+    from the samples can check that the grid resolves the transients.
     """
+    import dataclasses
+
+    resp = _reference(plant, controller, which, t_final_s, dt_s, n_nodes, signals)
+    return dataclasses.replace(resp, notes=grid_note(t_final_s, dt_s) + resp.notes,
+                               fastest_mode_rad_s=fastest_mode_rad_s(plant, controller))
+
+
+def _reference(plant, controller, which, t_final_s, dt_s, n_nodes, signals) -> TimeResponse:
     t = _check_grid(t_final_s, dt_s)
     c_tf = controller.tf()
     loop = c_tf.series(plant)
