@@ -168,6 +168,11 @@ delay_s = 0.5
         (["analyze", TABLE1, "--kp", "one", "--ki", "1"], "argument --kp: expected a number"),
         (["sbl", TABLE1, "--lam", "3"], "lam"),
         ([], "required"),
+        (["sbl", TABLE1, "--lam", "1", "--resolution", "0"], "argument --resolution"),
+        (["tune", TABLE1, "--starts", "-3"], "argument --starts"),
+        (["analyze", TABLE1, "--kp", "1", "--ki", "1", "--horizon", "inf"], "argument --horizon"),
+        (["simulate", TABLE1, "--kp", "1", "--ki", "1", "--t-final", "-1", "--out", "{tmp}/o.csv"], "argument --t-final"),
+        (["relay", TABLE1, "--t-final", "1e5"], "shorten t_final_s (--t-final)"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_code_2(tmp_path, args, word):
@@ -239,3 +244,78 @@ def test_tune_plot(tmp_path):
     assert proc.returncode == 0, proc.stderr
     data = out.read_bytes()
     assert data.startswith(PNG_MAGIC) and len(data) > 20_000
+
+
+# ----- the contract of autotune.cli: warnings as one-line notes, internal errors exit 3 -----------------
+
+
+def _run_main(monkeypatch, capsys, body, command="solvers"):
+    import autotune.cli as cli
+
+    monkeypatch.setattr(cli, "cmd_solvers", body)
+    monkeypatch.delenv("AUTOTUNE_DEBUG", raising=False)
+    code = cli.main([command])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_warnings_are_one_line_notes_deduplicated_and_capped(monkeypatch, capsys):
+    import warnings
+
+    import numpy as np
+
+    from autotune.io.cli_args import MAX_WARNINGS
+
+    def body(args):
+        for _ in range(3):
+            warnings.warn("the same thing\n  over two lines", RuntimeWarning)
+        np.array([1.0]) / np.array([0.0])  # numpy's own RuntimeWarning
+        for i in range(MAX_WARNINGS + 2):
+            warnings.warn(f"distinct {i}", UserWarning)
+        print("answer")
+        return 0
+
+    code, out, err = _run_main(monkeypatch, capsys, body)
+    lines = err.splitlines()
+    assert code == 0 and out == "answer\n"
+    assert lines[0] == "autotune: warning: RuntimeWarning: the same thing over two lines"
+    assert lines[1] == "autotune: warning: RuntimeWarning: divide by zero encountered in divide"
+    assert len(lines) == MAX_WARNINGS + 1 and lines[-1] == "autotune: warning: ... and 4 more distinct warnings"
+    assert all(line.startswith("autotune: warning: ") for line in lines)
+
+
+@pytest.mark.parametrize("exc", [ValueError("operands could not be broadcast together"), RecursionError("deep"),
+                                 FloatingPointError("overflow"), MemoryError(), KeyError("x")])
+def test_internal_errors_are_one_line_exit_3(monkeypatch, capsys, exc):
+    import warnings
+
+    def body(args):
+        warnings.warn("dropped: the error is the one line", RuntimeWarning)
+        raise exc
+
+    code, out, err = _run_main(monkeypatch, capsys, body)
+    assert code == 3 and out == ""
+    lines = err.splitlines()
+    assert len(lines) == 1 and "Traceback" not in err
+    assert lines[0].startswith(f"autotune: error: internal error in solvers: {type(exc).__name__}: ")
+    assert lines[0].endswith(" (please report)")
+
+
+def test_input_errors_stay_exit_2_and_debug_shows_the_traceback(monkeypatch, capsys):
+    from autotune.errors import ModelError
+
+    def bad_input(args):
+        raise ModelError("plant.num: the plant is zero")
+
+    code, _, err = _run_main(monkeypatch, capsys, bad_input)
+    assert code == 2 and err == "autotune: error: plant.num: the plant is zero\n"
+
+    def bug(args):
+        raise ZeroDivisionError("x")
+
+    import autotune.cli as cli
+
+    monkeypatch.setattr(cli, "cmd_solvers", bug)
+    monkeypatch.setenv("AUTOTUNE_DEBUG", "1")
+    with pytest.raises(ZeroDivisionError):
+        cli.main(["solvers"])

@@ -101,8 +101,11 @@ class RelaySettings:
             (ts is None or ts > 0, f"sample_time_s must be > 0 or None, got {ts}"),
             (self.noise_std == 0 or ts is not None, "noise_std > 0 needs sample_time_s (noise is added to y at each "
              "relay sample; a continuous relay with white noise would switch without bound)"),
-            (self.output_step_s > 0 and self.t_final_s / self.output_step_s <= 2e7,
-             f"output_step_s must be > 0 and give at most 2e7 points, got {self.output_step_s}"),
+            (self.output_step_s > 0, f"output_step_s must be > 0, got {self.output_step_s}"),
+            (self.output_step_s <= 0 or self.t_final_s / self.output_step_s <= 2e7,
+             f"t_final_s / output_step_s = {self.t_final_s:g} / {self.output_step_s:g} = "
+             f"{self.t_final_s / max(self.output_step_s, 1e-300):.3g} output points; the limit is 2e7 "
+             "(checked before allocating): shorten t_final_s (--t-final) or coarsen output_step_s"),
             (self.settle_rtol > 0, f"settle_rtol must be > 0, got {self.settle_rtol}"),
             (self.initial_output in ("high", "low"), f"initial_output must be 'high' or 'low', got {self.initial_output!r}"),
             (not isinstance(ms, bool) and isinstance(ms, (int, np.integer)) and ms >= 8,

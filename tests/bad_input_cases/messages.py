@@ -202,6 +202,8 @@ CASES = [
              stderr=r"argument --noise-std: must be >= 0"),
     cli_case("msg-relay-sample-time-0", ["relay", TABLE1, "--sample-time", "0"], exit=2,
              stderr=r"argument --sample-time: must be > 0"),
+    cli_case("msg-relay-output-points-name-t-final", ["relay", TABLE1, "--t-final", "1e5"], exit=2,
+             stderr=r"1e\+08 output points; the limit is 2e7.*shorten t_final_s \(--t-final\)"),  # before: blamed output_step_s
     file_case("msg-relay-steps-capped", FO, ["relay", "{file}", "--t-final", "1000"], exit=2,
               stderr=r"1000000 steps.*the limit is 300000 steps", memory_mb=1500),  # before: MemoryError / 4 GB
     cli_case("msg-tune-starts-negative", ["tune", EQ9, "--starts", "-3"], exit=2,
