@@ -1,0 +1,82 @@
+"""Property tests of constraint satisfaction at scale (hypothesis), and fuzzing of the readers.
+
+Each property is one test; its body calls :func:`tally` once per generated example (and
+:func:`tally_filtered` / :func:`tally_excluded` for examples it cannot judge or that belong
+to a known open defect class, with the class named), so a run can report how many examples
+each property really checked (``tests/properties/report.py``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import resource
+import signal
+from collections import Counter
+
+PROFILE = os.environ.get("HYPOTHESIS_PROFILE", "ci")
+
+
+def n_examples(ci: int, long: int = 10_000, dev: int = 20) -> int:
+    """The example count of a property under the active profile."""
+    return {"ci": ci, "long": long, "dev": dev}[PROFILE]
+
+
+class _Tally:
+    def __init__(self):
+        self.reset()
+
+    def reset(self):
+        self.examples = 0
+        self.filtered = 0
+        self.excluded: Counter[str] = Counter()
+
+
+TALLY = _Tally()
+
+
+def tally() -> None:
+    """One generated example reached the body of the property."""
+    TALLY.examples += 1
+
+
+def tally_filtered() -> None:
+    """The example could not be judged (e.g. too close to marginal for the reference)."""
+    TALLY.filtered += 1
+
+
+def tally_excluded(reason: str) -> None:
+    """The example is in a known open defect class (``reason`` names it); tested separately."""
+    TALLY.excluded[reason] += 1
+
+
+class ExampleTimeout(BaseException):
+    """One example ran past its time limit (a BaseException, so ``except Exception`` cannot swallow it)."""
+
+
+@contextlib.contextmanager
+def limited(timeout_s: float, memory_mb: int):
+    """Run the block in this process under a wall-time limit (SIGALRM) and an address-space limit.
+
+    The soft ``RLIMIT_AS`` is lowered to the current size plus ``memory_mb`` and restored after,
+    so a runaway allocation raises MemoryError here instead of taking the machine down.
+    """
+    with open("/proc/self/statm") as f:
+        vm = int(f.read().split()[0]) * resource.getpagesize()
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    new = vm + memory_mb * 2**20
+    if hard != resource.RLIM_INFINITY:
+        new = min(new, hard)
+
+    def on_alarm(signum, frame):
+        raise ExampleTimeout(f"example still running after {timeout_s:g} s")
+
+    old_handler = signal.signal(signal.SIGALRM, on_alarm)
+    resource.setrlimit(resource.RLIMIT_AS, (new, hard))
+    signal.setitimer(signal.ITIMER_REAL, timeout_s)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
+        signal.signal(signal.SIGALRM, old_handler)

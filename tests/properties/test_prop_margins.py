@@ -1,0 +1,175 @@
+"""Margins mean what they say, on random loops of every kind, and a grid finds the same crossings.
+
+- GM: scaling L by each reported ``gm_abs_all`` (above 1: gm_increase, below: gm_decrease)
+  puts a closed-loop pole on the axis at the reported crossing (|1 + k L(j w_pc)| ~ 0), and
+  the closed-loop RHP count differs between k (1 - eps) and k (1 + eps).
+- PM: rotating L by each reported phase margin (e^{-j pm}) puts a pole on the axis at the
+  reported gain crossover; the delay margin is where the RHP count of L e^{-s T} changes.
+- Ms: the reported Ms is attained at the reported frequency and no point of a dense grid
+  exceeds it.
+- A dense log grid (linear too with dead time) with bracketing + brentq on log|L| and Im L finds
+  every reported crossing in its range, and reports nothing that is not there.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+
+from autotune.analysis.margins import margins
+from autotune.analysis.stability import closed_loop_stability
+from autotune.errors import AutotuneError
+from autotune.models import FractionalTF
+from tests.properties import n_examples, tally, tally_filtered
+from tests.properties import _reference as ref
+from tests.strategies import loop_cases
+
+EPS = 1e-4  # relative step across a crossing for the RHP-count change
+ON_AXIS_TOL = 1e-8  # |1 + k L| at a reported crossing (|k L| = 1 there)
+
+
+def _analyse(case, sensitivity=False):
+    """(L, margins) or None when the analysis refuses with a typed error (counted as filtered)."""
+    L = case.loop
+    try:
+        return L, margins(L, sensitivity=sensitivity)
+    except AutotuneError:
+        tally_filtered()
+        return None
+
+
+def _rhp(L):
+    return closed_loop_stability(L).rhp_poles
+
+
+def _gain(k):
+    return FractionalTF.gain(float(k))
+
+
+def _separated(values, i, rel):
+    v = values[i]
+    return all(abs(math.log(x / v)) > rel for j, x in enumerate(values) if j != i and x > 0)
+
+
+@settings(max_examples=n_examples(200))
+@given(loop_cases())
+def test_scaling_by_the_gain_margin_puts_a_pole_on_the_axis(case):
+    tally()
+    got = _analyse(case)
+    if got is None:
+        return
+    L, m = got
+    assert len(m.gm_abs_all) == len(m.phase_crossovers_rad_s)
+    for i, (k, w) in enumerate(zip(m.gm_abs_all, m.phase_crossovers_rad_s)):
+        if not math.isfinite(k):
+            continue
+        lw = complex(L.freqresp(w)) if w > 0 else L.dc_gain()
+        assert abs(1 + k * lw) <= ON_AXIS_TOL, (case, i, k, w, lw)
+        if not _separated(m.gm_abs_all, i, 20 * EPS) or not (1e-8 < k < 1e8):
+            continue  # two crossings at the same gain may cancel in the count; extreme k: see bounded-time property
+        try:
+            below, above = _rhp(L.series(_gain(k * (1 - EPS)))), _rhp(L.series(_gain(k * (1 + EPS))))
+        except AutotuneError:
+            tally_filtered()
+            continue
+        assert below != above, (case, i, k, w, below, above)
+    # the headline numbers are the crossings they name
+    up = [g for g in m.gm_abs_all if g > 1]
+    down = [g for g in m.gm_abs_all if 0 < g < 1]
+    assert m.gm_increase_db == (20 * math.log10(min(up)) if up else math.inf)
+    assert m.gm_decrease_db == (20 * math.log10(max(down)) if down else -math.inf)
+
+
+@settings(max_examples=n_examples(200))
+@given(loop_cases())
+def test_rotating_by_the_phase_margin_puts_a_pole_on_the_axis(case):
+    tally()
+    got = _analyse(case)
+    if got is None:
+        return
+    L, m = got
+    assert len(m.pm_deg_all) == len(m.gain_crossovers_rad_s)
+    for pm, w in zip(m.pm_deg_all, m.gain_crossovers_rad_s):
+        lw = complex(L.freqresp(w))
+        assert abs(abs(lw) - 1) <= ON_AXIS_TOL, (case, w, lw)
+        assert abs(1 + complex(math.cos(math.radians(pm)), -math.sin(math.radians(pm))) * lw) <= ON_AXIS_TOL, (case, pm, w)
+    if not m.gain_crossovers_rad_s or not L.is_strictly_proper:
+        return
+    try:
+        stable = closed_loop_stability(L).stable
+    except AutotuneError:
+        tally_filtered()
+        return
+    if not stable:
+        return
+    # the delay margin: the smallest extra dead time that rotates a gain crossover onto -1
+    ratios = sorted(np.remainder(np.deg2rad(m.pm_deg_all), 2 * np.pi) / np.array(m.gain_crossovers_rad_s))
+    dm = m.delay_margin_s
+    assert dm == ratios[0]
+    if len(ratios) > 1 and ratios[1] < dm * (1 + 20 * EPS) or not (1e-6 < dm < 1e4):
+        tally_filtered()
+        return
+
+    def with_delay(t):
+        return L.series(FractionalTF.from_terms([(1.0, 0)], [(1.0, 0)], delay_s=t))
+
+    try:
+        below, above = closed_loop_stability(with_delay(dm * (1 - EPS))), closed_loop_stability(with_delay(dm * (1 + EPS)))
+    except AutotuneError:
+        tally_filtered()
+        return
+    assert below.stable and not above.stable, (case, dm, below, above)
+
+
+@settings(max_examples=n_examples(200))
+@given(loop_cases())
+def test_ms_is_the_peak_of_the_sensitivity(case):
+    tally()
+    got = _analyse(case, sensitivity=True)
+    if got is None:
+        return
+    L, m = got
+    w = ref.grid(L)
+    peak, w_peak = ref.abs_s_max(L, w)
+    assert peak <= m.ms * (1 + 1e-9), (case, m.ms, m.wms_rad_s, peak, w_peak)
+    if m.wms_rad_s is not None and 0 < m.wms_rad_s < math.inf:
+        at = 1.0 / abs(1 + complex(L.freqresp(m.wms_rad_s)))
+        assert abs(at - m.ms) <= 1e-9 * m.ms, (case, m.ms, at)
+        near = m.wms_rad_s * np.linspace(1 - 1e-3, 1 + 1e-3, 2001)
+        local, _ = ref.abs_s_max(L, near)
+        assert local <= m.ms * (1 + 1e-9), (case, m.ms, local)
+
+
+def _match(found, reported, rel=1e-7):
+    """Indices of ``found`` with no reported value within ``rel``."""
+    reported = np.asarray(reported, dtype=float)
+    return [x for x in found if not np.any(np.abs(reported - x) <= rel * x)]
+
+
+@settings(max_examples=n_examples(200))
+@given(loop_cases())
+def test_a_dense_grid_finds_the_reported_crossings_and_no_others(case):
+    tally()
+    got = _analyse(case)
+    if got is None:
+        return
+    L, m = got
+    w = ref.grid(L)
+    wgc, wpc = ref.crossings(L, w)
+    lo, hi = w[0], w[-1]
+    rep_gc = [x for x in m.gain_crossovers_rad_s if lo < x < hi]
+    rep_pc = [x for x in m.phase_crossovers_rad_s if lo < x < hi]
+    stop = ref.delay_tail_stop(m.notes)
+    wpc = wpc[wpc <= stop]
+    assert not _match(wgc, rep_gc), ("gain crossover missed", case, _match(wgc, rep_gc), m.gain_crossovers_rad_s)
+    assert not _match(wpc, rep_pc), ("phase crossover missed", case, _match(wpc, rep_pc), m.phase_crossovers_rad_s)
+    # reported but not on the grid: only a tangency (no sign change) may escape a grid
+    for x in _match(rep_gc, wgc):
+        v = np.log(np.abs(L.freqresp(x * np.array([1 - 1e-6, 1 + 1e-6]))))
+        assert np.sign(v[0]) == np.sign(v[1]), ("reported gain crossover not on the grid", case, x, m.gain_crossovers_rad_s)
+    for x in _match(rep_pc, wpc):
+        v = L.freqresp(x * np.array([1 - 1e-6, 1 + 1e-6]))
+        assert np.sign(v[0].imag) == np.sign(v[1].imag), ("reported phase crossover not on the grid", case, x,
+                                                          m.phase_crossovers_rad_s)

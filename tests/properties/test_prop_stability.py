@@ -1,0 +1,94 @@
+"""The argument-principle count against independent references, on random loops.
+
+- integer-order delay-free loops: np.roots of the characteristic polynomial D + N;
+- commensurate FO loops: Matignon's test on the polynomial in w = s^(1/m) (its own root finder);
+- integer-order loops with dead time: the poles of the [n/n] Pade loop for two orders n that
+  agree, when the verdict is far from marginal.
+
+Loops within a relative 1e-6 (np.roots, Matignon) or 1e-2 (Pade) of marginal are not judged
+(the references are ill-conditioned there): they are counted as filtered.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+
+from autotune.analysis.stability import characteristic, closed_loop_stability, matignon
+from autotune.errors import AutotuneError
+from tests.properties import n_examples, tally, tally_filtered
+from tests.properties import _reference as ref
+from tests.strategies import loop_cases
+
+
+def _verdict(L):
+    try:
+        return closed_loop_stability(L)
+    except AutotuneError:
+        tally_filtered()
+        return None
+
+
+@settings(max_examples=n_examples(200))
+@given(loop_cases(kinds=("rational", "high_degree", "unstable", "integrator"), kp_range=(-2.0, 20.0),
+                  ki_range=(-1.0, 20.0)))
+def test_stability_equals_np_roots_on_integer_loops(case):
+    tally()
+    if case.lam != 1.0:
+        case = type(case)(case.kind, case.num, case.den, case.delay_s, case.kp, case.ki, 1.0)
+    L = case.loop
+    rhp, marginality = ref.roots_count(ref.char_poly_integer(L))
+    if marginality < 1e-6:
+        tally_filtered()
+        return
+    v = _verdict(L)
+    if v is None:
+        return
+    assert v.rhp_poles == rhp, (case, v, rhp)
+    assert v.stable == (rhp == 0), (case, v, rhp)
+
+
+@settings(max_examples=n_examples(200))
+@given(loop_cases(kinds=("fo_commensurate", "rational", "unstable", "integrator"), kp_range=(-2.0, 20.0),
+                  ki_range=(-1.0, 20.0)))
+def test_stability_equals_matignon_on_commensurate_loops(case):
+    tally()
+    L = case.loop
+    q = characteristic(L)
+    try:
+        r = matignon(q)
+    except AutotuneError:  # not commensurate with a small denominator, or too high a degree
+        tally_filtered()
+        return
+    roots = np.asarray(r.roots_w)
+    if roots.size and np.min(np.abs(np.abs(np.angle(roots)) - r.threshold_rad)) < 1e-6:
+        tally_filtered()
+        return
+    v = _verdict(L)
+    if v is None:
+        return
+    assert v.rhp_poles == r.rhp_poles, (case, v, r.rhp_poles, r.m)
+    assert v.stable == r.stable, (case, v, r.stable)
+
+
+@settings(max_examples=n_examples(200))
+@given(loop_cases(kinds=("rational_delay",), kp_range=(0.05, 5.0), ki_range=(0.01, 5.0)))
+def test_stability_with_dead_time_equals_pade_poles_far_from_marginal(case):
+    tally()
+    L = case.loop
+    if not L.is_strictly_proper:
+        tally_filtered()
+        return
+    tau = case.delay_s
+    # the Pade loop's poles converge to the true ones within |s tau| << n: compare two orders
+    (r1, m1), (r2, m2) = ref.pade_rhp(L, 10), ref.pade_rhp(L, 14)
+    if r1 != r2 or min(m1, m2) < 1e-2:
+        tally_filtered()
+        return
+    v = _verdict(L)
+    if v is None:
+        return
+    assert v.rhp_poles == r2, (case, v, r2, tau)
+    assert v.stable == (r2 == 0)
