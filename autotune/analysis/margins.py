@@ -212,9 +212,14 @@ def phase_crossovers_delay_free(n0: QuasiPolynomial, d0: QuasiPolynomial, notes:
     p0, w_pole = deflate_axis_roots(d0)
     w_fac = np.array(w_zero + w_pole)
     (a, pa), (b, pb) = cross_parts(m0, p0)
-    if not merge(b, pb)[0] and notes is not None:
-        notes.append("L(jw) is real at every frequency: the phase is 0 or -180 deg on whole bands, "
-                     "not at isolated crossovers; none is listed")
+    if not merge(b, pb)[0] and notes is not None:  # L(jw) real for every w: is it <= 0 on a band?
+        lo, hi = analysis_band(n0, d0)
+        w = log_grid(lo, hi, 20)
+        with np.errstate(all="ignore"):
+            lw = np.real(m0.at_jw(w) / p0.at_jw(w)) * np.prod([wf * wf - w * w for wf in w_fac], axis=0)
+        if np.any(lw < 0):
+            notes.append("L(jw) is real at every frequency and negative on a band: the gains -1/L(jw) there put a "
+                         "closed-loop pole on the axis (no isolated phase crossovers; none is listed)")
     x = positive_log_roots(b, pb)
     x = x[_off_axis_singularities(x, m0, p0)]  # Im(M conj P) = 0 where M or P is 0 (axis roots left in them)
     if w_fac.size and x.size:  # a root at a divided-out pole or zero: L is infinite or 0 there, not a crossover
@@ -431,7 +436,8 @@ def _margins(loop: FractionalTF, sensitivity: bool) -> tuple[Margins, float | No
         smin, wms = min([_sensitivity_peak_delayed(loop, grid)] + _near_pole_minima(loop, poles_w))
         notes.append("dead time: Ms from a grid resolving the delay's phase roll, refined on d|S|/dw = 0")
     else:
-        q_axis = axis_roots(d0 + n0)  # a closed-loop pole on the axis: |S| is unbounded there
+        q = d0 + n0  # (1 + L identically 0: the old path says Ms = inf)
+        q_axis = axis_roots(q) if not q.is_zero else np.empty(0)  # a closed-loop pole on the axis: |S| unbounded
         if q_axis.size:
             smin, wms = 0.0, float(q_axis[0])
             notes.append(f"closed-loop pole(s) on the imaginary axis at w = {format_w(q_axis)} rad/s: Ms = inf")

@@ -14,7 +14,8 @@ Every case fails on the code before the fix (run on an export of commit 3f262ee)
 spurious crossover at the pole or zero, a raw numpy ValueError, the pole listed with dead
 time, a wrong count (rhp_poles 4 for a double pair on the axis), Ms 1.97e15 for an
 infinite one, or (``axis-resonance-bounded-gain``, ``axis-resonance-both-sides``,
-``axis-cancelled-mode``) only on the missing note: their numbers were right before.
+``axis-cancelled-mode``) only on the missing note: their numbers were right before;
+``axis-static-gain-minus-one`` is a regression guard that passed before.
 """
 
 from __future__ import annotations
@@ -361,5 +362,15 @@ CASES = [
     # closed-loop poles on the axis: Ms is infinite (old: 1.97e15)
     value_case("axis-ms-closed-loop-pole-on-axis", _ms_undamped,
                lambda m: m.ms == math.inf and abs(m.wms_rad_s - math.sqrt(2)) < 1e-9),
+    # a double integrator: Q = s^2 + 1, closed-loop poles +-j, Ms infinite (old: 8.2e15)
+    value_case("axis-double-integrator-ms", lambda: __import__("autotune.analysis.margins", fromlist=["margins"])
+               .margins(_tf("1/s^2")),
+               lambda m: m.ms == math.inf and abs(m.wms_rad_s - 1.0) < 1e-12
+               and any("closed-loop pole(s) on the imaginary axis at w = 1 rad/s" in n for n in m.notes)),
+    # 1 + L identically 0 (L = -1): no axis search on a zero polynomial, Ms = inf as before (a regression guard:
+    # it passed before the fix too)
+    value_case("axis-static-gain-minus-one", lambda: __import__("autotune.analysis.margins", fromlist=["margins"])
+               .margins(_tf("-(s + 1)/(s + 1)")),
+               lambda m: m.ms == math.inf and m.gm_abs == 1.0),
     _cli_undamped(),
 ]
