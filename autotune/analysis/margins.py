@@ -27,6 +27,8 @@ from scipy.optimize import brentq, minimize_scalar
 
 from autotune.analysis.expsum import LOG_W_MAX, merge, positive_log_roots
 from autotune.analysis.frequency import analysis_band, cross_parts, log_grid, ratio_stationary_points
+from autotune.analysis.frequency import cell_note, needs_cells
+from autotune.analysis.local_taylor import cell_phase_crossovers, gain_crossings_log, integer_coefs
 from autotune.analysis.stability import AXIS_TOL, axis_roots, closed_loop_stability, format_w, relative_abs_at_log
 from autotune.errors import AnalysisError
 from autotune.models.fractional_tf import FractionalTF
@@ -122,6 +124,11 @@ def gain_crossovers(n0: QuasiPolynomial, d0: QuasiPolynomial, notes: list[str] |
     """All w > 0 with ``|N0(jw)| = |D0(jw)|`` (delay-free parts)."""
     if n0.is_zero:
         return np.empty(0)
+    if needs_cells(n0, d0, what="gain crossovers"):  # high degree: |D0(jw)|^2 multiplied out is ill-conditioned
+        if notes is not None:
+            notes.append(cell_note(n0, d0))
+        return _representable(gain_crossings_log(integer_coefs(n0), integer_coefs(d0)), "gain crossover(s)",
+                              notes if notes is not None else [])
     # divide both by the geometric mean of their largest coefficients: |N0|^2 and |D0|^2 are built
     # from squared coefficients, which underflow for a tiny gain (1e-200) and lose every crossover
     c = math.sqrt(max(abs(t.coef) for t in n0.terms)) * math.sqrt(max(abs(t.coef) for t in d0.terms))
@@ -208,6 +215,9 @@ def phase_crossovers_delay_free(n0: QuasiPolynomial, d0: QuasiPolynomial, notes:
     well conditioned next to the pole (where the former has a double root when the pole's
     residue is real); the factor's sign goes into the sign of ``Re L``.
     """
+    if needs_cells(n0, d0, what="phase crossovers"):  # high degree: certified local Taylor cells
+        w, far = cell_phase_crossovers(n0, d0, LOG_W_MAX)
+        return _representable(np.concatenate([np.log(w), far]), "phase crossover(s)", notes if notes is not None else [])
     m0, w_zero = deflate_axis_roots(n0) if not n0.is_zero else (n0, [])
     p0, w_pole = deflate_axis_roots(d0)
     w_fac = np.array(w_zero + w_pole)
@@ -441,6 +451,13 @@ def _margins(loop: FractionalTF, sensitivity: bool) -> tuple[Margins, float | No
         if q_axis.size:
             smin, wms = 0.0, float(q_axis[0])
             notes.append(f"closed-loop pole(s) on the imaginary axis at w = {format_w(q_axis)} rad/s: Ms = inf")
+        elif needs_cells(n0, d0, what="Ms"):  # high degree: the stationary-point polynomial is ill-conditioned
+            extra = np.concatenate([wgc, wpc])
+            lo, hi = analysis_band(n0, d0, extra=extra[extra > 0])
+            grid = np.unique(np.concatenate([log_grid(lo, hi, 400), extra[extra > 0]]))
+            with np.errstate(over="ignore", invalid="ignore"):  # |D(jw)|^2 overflows far above the band
+                smin, wms = min([_sensitivity_peak_delayed(loop, grid)] + _near_pole_minima(loop, poles_w))
+            notes.append("high degree: Ms from a 400-per-decade grid refined on d|S|/dw = 0 (not certified)")
         else:
             smin, wms = min([_sensitivity_peak_delay_free(loop, n0, d0)] + _near_pole_minima(loop, poles_w))
     ms = math.nan if math.isnan(smin) else (1.0 / smin if smin > 0 else math.inf)

@@ -27,6 +27,8 @@ from fractions import Fraction
 import numpy as np
 
 from autotune.analysis.expsum import positive_log_roots
+from autotune.analysis.frequency import needs_cells
+from autotune.analysis.local_taylor import arg_change_log, cell_axis_roots, integer_coefs, local_taylor
 from autotune.errors import AnalysisError, ModelError
 from autotune.models.fractional_tf import FractionalTF
 from autotune.models.quasipolynomial import QuasiPolynomial
@@ -45,9 +47,30 @@ class StabilityVerdict:
     method: str
     notes: tuple[str, ...] = field(default=())
 
+    @property
+    def summary(self) -> str:
+        """What was found, in words that agree with ``stable``: never "unstable" with no pole named.
+
+        ``stable``; ``unstable: k closed-loop pole(s) in Re s > 0`` (plus the axis/infinity
+        findings); ``marginal: closed-loop pole(s) on the imaginary axis (0 in Re s > 0)``;
+        ``not stable: a closed-loop pole at infinity (1 + L loses its leading term)``.
+        """
+        if self.stable:
+            return "stable: 0 closed-loop poles in Re s > 0"
+        extra = []
+        if self.axis_poles:
+            extra.append("closed-loop pole(s) on the imaginary axis")
+        if any("pole at infinity" in n for n in self.notes):
+            extra.append("a closed-loop pole at infinity")
+        if self.rhp_poles > 0:
+            return f"unstable: {self.rhp_poles} closed-loop pole(s) in Re s > 0" + "".join(f"; {e}" for e in extra)
+        if self.axis_poles:
+            return "marginal: " + "; ".join(extra) + " (0 in Re s > 0)"
+        return "not stable: " + ("; ".join(extra) or "see notes") + " (0 in Re s > 0)"
+
     def as_dict(self) -> dict:
         return {"stable": self.stable, "rhp_poles": self.rhp_poles, "axis_poles": self.axis_poles,
-                "method": self.method, "notes": list(self.notes)}
+                "method": self.method, "notes": list(self.notes), "summary": self.summary}
 
 
 def axis_roots(q: QuasiPolynomial, tol: float = AXIS_TOL) -> np.ndarray:
@@ -77,6 +100,8 @@ def _axis_roots(q: QuasiPolynomial, tol: float) -> tuple[float, ...]:
     """
     from autotune.analysis.expsum import LOG_W_MAX, merge, sign_changes
 
+    if needs_cells(q, what="axis roots"):  # high degree: zeros on the axis from certified cells
+        return tuple(float(v) for v in cell_axis_roots(q))
     (ac, ap), (bc, bp) = q.jw_parts()
     parts = [merge(ac, ap), merge(bc, bp)]
     # a root on the axis needs Re Q = Im Q = 0: each part is identically 0 or changes sign
@@ -174,6 +199,11 @@ def arg_increment(q: QuasiPolynomial, w_from: float = 0.0, w_to: float = math.in
     Returns ``(delta_rad, root_on_axis)`` for a delay-free Q. Works in ``x = log w``, so
     axis crossings at astronomically high or low frequencies count too.
     """
+    if needs_cells(q, what="stability"):  # high degree: certified local Taylor cells (autotune.analysis.local_taylor)
+        x_from = math.log(w_from) if w_from > 0 else -math.inf
+        x_to = math.log(w_to) if math.isfinite(w_to) else math.inf
+        delta, on_axis, _ = arg_change_log(integer_coefs(q), x_from, x_to)
+        return delta, on_axis
     (ac, ap), (bc, bp) = q.jw_parts()
     xa, xb = positive_log_roots(ac, ap), positive_log_roots(bc, bp)
     on_axis = False
@@ -258,18 +288,37 @@ def _delayed_arg_increment(n: QuasiPolynomial, d: QuasiPolynomial) -> tuple[floa
         np.geomspace(w_lo, w_x, max(int(30 * math.log10(w_x / w_lo)), 8)),
         np.linspace(w_lo, w_x, int(min((w_x - w_lo) * tau_max / (math.pi / 8), 400_000)) + 2),
     ]))
+    # high degree: Q(jw) = D(jw) (1 + L(jw)) with D from certified local Taylor cells, since D
+    # multiplied out loses too many digits near its root clusters (a_lo, c_lo as before)
+    high = needs_cells(d, n.without_delay(), what="stability")
+    dc = integer_coefs(d) if high else None
+
+    def track(w):  # the function whose phase the grid follows: Q, or 1 + L when D comes from cells
+        if dc is None:
+            return q.at_jw(w)
+        v, _, logm = local_taylor(dc, np.log(w))
+        with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+            return 1.0 + n.at_jw(w) / (v[0] * np.exp(logm))
+
     for _ in range(40):  # refine until every step turns by less than pi/3
-        ang = np.angle(q.at_jw(grid))
+        ang = np.angle(track(grid))
         big = np.nonzero(np.abs(_wrap(np.diff(ang))) > math.pi / 3)[0]
         if big.size == 0:
             break
         grid = np.sort(np.concatenate([grid, 0.5 * (grid[big] + grid[big + 1])]))
     else:
         raise AnalysisError("phase of the characteristic function could not be resolved on the imaginary axis")
-    qv = q.at_jw(grid)
-    on_axis = bool(np.any(np.abs(qv) <= AXIS_TOL * _scale(q, grid)))
-    mid = float(np.sum(_wrap(np.diff(np.angle(qv)))))
-    start = _wrap(np.angle(qv[0]) - _direction(a_lo, c_lo))
+    qv = track(grid)
+    if dc is None:
+        on_axis = bool(np.any(np.abs(qv) <= AXIS_TOL * _scale(q, grid)))
+        mid = float(np.sum(_wrap(np.diff(np.angle(qv)))))
+        start = _wrap(np.angle(qv[0]) - _direction(a_lo, c_lo))
+    else:  # |1 + L| at rounding level of its two terms: a closed-loop pole on the axis
+        on_axis = bool(np.any(np.abs(qv) <= AXIS_TOL * (1.0 + np.abs(qv - 1.0))))
+        d_mid, _, _ = arg_change_log(dc, math.log(grid[0]), math.log(grid[-1]))
+        mid = float(np.sum(_wrap(np.diff(np.angle(qv))))) + d_mid
+        v0, _, _ = local_taylor(dc, np.log(grid[:1]))
+        start = _wrap(np.angle(qv[0]) + np.angle(v0[0, 0]) - _direction(a_lo, c_lo))
     d_tail, d_axis = arg_increment(d, w_x, math.inf)
     l_x = complex(n.at_jw(w_x) / d.at_jw(w_x))
     # arg Q = arg D + arg(1 + L); from w_x to inf: 1 + L -> 1 without winding
