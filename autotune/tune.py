@@ -454,7 +454,7 @@ def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None =
                  problem.design.controller(physical(np.zeros(0))))
     else:
         local = "local" in s.capabilities
-        for u0 in (starting_points(plain, seed=seed)[: max(starts, 1)] if local else [plain.x0]):
+        for u0 in (starting_points(plain, seed=seed, options=opts)[: max(starts, 1)] if local else [plain.x0]):
             run_from(u0)
         if stats.stable == 0 and (best is None or not best[3].stable):
             found, why, complete = _stable_cell(problem)

@@ -10,7 +10,8 @@ import numpy as np
 from autotune.solvers.base import Options, PlainProblem, Solver, SolverResult, Status
 
 
-def starting_points(plain: PlainProblem, n: int = 24, seed: int = 0) -> list[np.ndarray]:
+def starting_points(plain: PlainProblem, n: int = 24, seed: int = 0,
+                    options: Options | None = None) -> list[np.ndarray]:
     """Start points for local solvers, feasible and best first.
 
     Latin-hypercube samples of the unit box (gains log-uniformly over three decades of
@@ -33,11 +34,12 @@ def starting_points(plain: PlainProblem, n: int = 24, seed: int = 0) -> list[np.
         scored.append((viol, f, u))
     scored.sort(key=lambda s: (s[0] > 1e-9, s[0] if s[0] > 1e-9 else s[1]))
     if scored[0][0] > 1e-9:
-        scored.insert(0, (0.0, 0.0, _feasibility_phase(plain, scored[0][2])))
+        scored.insert(0, (0.0, 0.0, _feasibility_phase(plain, scored[0][2], options or Options())))
     return [s[2] for s in scored]
 
 
-def _feasibility_phase(plain: PlainProblem, u0: np.ndarray) -> np.ndarray:
+def _feasibility_phase(plain: PlainProblem, u0: np.ndarray, options: Options) -> np.ndarray:
+    """COBYLA on the summed violation, within the run's budgets (at most 300 evaluations)."""
     import nlopt
 
     opt = nlopt.opt(nlopt.LN_COBYLA, plain.n)
@@ -46,7 +48,8 @@ def _feasibility_phase(plain: PlainProblem, u0: np.ndarray) -> np.ndarray:
     # aim a little inside (g <= -0.01, in scaled units) so that the summed violation reaches exactly 0
     opt.set_min_objective(lambda u, grad: float(np.sum(np.maximum(plain.g(u) + 0.01, 0.0))))
     opt.set_stopval(0.0)
-    opt.set_maxeval(300)
+    opt.set_maxeval(max(1, min(300, options.max_evals)))
+    opt.set_maxtime(options.max_time_s)
     try:
         return np.asarray(opt.optimize(np.asarray(u0, float)), float)
     except (RuntimeError, ValueError, nlopt.RoundoffLimited, getattr(nlopt, "exception", RuntimeError)):
@@ -68,7 +71,7 @@ class MultiStart(Solver):
         from autotune.solvers import get_solver
 
         inner = get_solver({"LN_COBYLA": "nlopt:LN_COBYLA", "SLSQP": "scipy:SLSQP"}[self.local])
-        starts = starting_points(problem, n=max(24, 6 * self.k), seed=options.seed)[: self.k]
+        starts = starting_points(problem, n=max(24, 6 * self.k), seed=options.seed, options=options)[: self.k]
         best, nfev, wall = None, 0, 0.0
         for u0 in starts:
             r = inner.solve(problem, u0, options)
