@@ -42,7 +42,7 @@ MAX_TERMS = 5000  # terms of one generalized polynomial, after merging equal pow
 MAX_ROUND_ELEMENTS = 2_000_000  # terms x cells evaluated in one grid round (about 16 MB per array)
 MAX_GRID_ELEMENTS = 20_000_000  # terms x cells over all grid rounds (about 1 s)
 MAX_ROUNDS = 60  # halvings of the initial cells
-MAX_RECURSION_EVALS = 10_000_000  # term evaluations in the derivative recursion (about 3 s)
+MAX_RECURSION_EVALS = 6_000_000  # term evaluations in the derivative recursion (about 3 s)
 
 #: |h| below this many units of rounding (times the term magnitudes) is indistinguishable from 0.
 _NOISE_ULPS = 8.0
@@ -298,10 +298,16 @@ def _log_roots(c: list[float], p: list[float], xtol: float = 1e-15) -> list[floa
             if fa == 0.0:
                 found.append(xa)
             elif fa * fb < 0:
-                budget -= 202 * n  # Brent's method: at most 200 iterations
-                if budget < 0:
+                if budget < 202 * n:  # Brent's method: at most 200 iterations (+ the two ends)
                     raise _over_budget(len(c))
-                found.append(_brent(lambda x: _scaled(ci, log_abs, q, x), xa, xb, tol))
+                calls = [0]
+
+                def f(x, ci=ci, log_abs=log_abs, q=q, calls=calls):
+                    calls[0] += 1
+                    return _scaled(ci, log_abs, q, x)
+
+                found.append(_brent(f, xa, xb, tol))
+                budget -= calls[0] * n
         if vals[-1] == 0.0:
             found.append(xs[-1])
         roots = sorted(set(found))
