@@ -29,7 +29,7 @@ import warnings
 from pathlib import Path
 
 from autotune.errors import AnalysisError, AutotuneError
-from autotune.io.cli_args import MIN_ORDER, ORDER, integer, in_range, nonnegative, one_line, positive, real, solver_name, warning_lines
+from autotune.io.cli_args import MIN_ORDER, ORDER, gain, integer, in_range, nonnegative, one_line, positive, real, solver_name, warning_lines
 
 EXIT_OK, EXIT_INPUT, EXIT_INTERNAL = 0, 2, 3
 
@@ -468,10 +468,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     a = sub.add_parser("analyze", help="margins (all crossings), Ms, stability of one controller")
     a.add_argument("problem", help="problem file (TOML)")
-    a.add_argument("--kp", type=real, required=True)
-    a.add_argument("--ki", type=real, required=True)
+    a.add_argument("--kp", type=gain, required=True)
+    a.add_argument("--ki", type=gain, required=True)
     a.add_argument("--lam", type=ORDER, default=None, help=f"integral order in [{MIN_ORDER:g}, 2] (default 1)")
-    a.add_argument("--kd", type=real, default=0.0)
+    a.add_argument("--kd", type=gain, default=0.0)
     a.add_argument("--mu", type=ORDER, default=1.0, help=f"derivative order in [{MIN_ORDER:g}, 2] (default 1)")
     a.add_argument("--json", action="store_true", help="one strict JSON object on stdout")
     a.add_argument("--bode", metavar="FILE.png")
@@ -484,10 +484,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     m = sub.add_parser("simulate", help="closed-loop step response to CSV (t_s, r, y, u, e)")
     m.add_argument("problem")
-    m.add_argument("--kp", type=real, required=True)
-    m.add_argument("--ki", type=real, required=True)
+    m.add_argument("--kp", type=gain, required=True)
+    m.add_argument("--ki", type=gain, required=True)
     m.add_argument("--lam", type=ORDER, default=None, help=f"integral order in [{MIN_ORDER:g}, 2] (default 1)")
-    m.add_argument("--kd", type=real, default=0.0)
+    m.add_argument("--kd", type=gain, default=0.0)
     m.add_argument("--mu", type=ORDER, default=1.0)
     m.add_argument("--input", choices=["setpoint", "load", "output"], default="setpoint")
     m.add_argument("--t-final", type=positive, default=20.0, help="s")

@@ -76,6 +76,16 @@ def integer(lo: int, hi: int | None = None):
     return parse
 
 
+def gain(text: str) -> float:
+    """A controller gain: finite, ``|v| <= MAX_GAIN`` (see :data:`autotune.models.controllers.MAX_GAIN`)."""
+    from autotune.models.controllers import MAX_GAIN
+
+    v = _number(text)
+    if abs(v) > MAX_GAIN:
+        raise argparse.ArgumentTypeError(f"|value| must be <= {MAX_GAIN:g}, got {text!r}")
+    return v
+
+
 #: Smallest order accepted on the command line: below it ``sin(lam pi/2)`` (the integral's phase) is
 #: so small that the boundary locus and margins lose their digits; 0 itself is a different controller.
 MIN_ORDER = 1e-6

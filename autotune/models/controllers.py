@@ -13,6 +13,11 @@ from autotune.errors import ModelError
 from autotune.models.fractional_tf import FractionalTF
 
 
+#: Largest |Kp|, |Ki|, |Kd|: the exact analysis squares products of loop coefficients (1e100^2 * 1e100 fits
+#: in double precision, 1e308 does not).
+MAX_GAIN = 1e100
+
+
 @dataclass(frozen=True, slots=True)
 class FOPID:
     """Fractional-order PID ``Kp + Ki / s**lam + Kd s**mu``.
@@ -32,6 +37,9 @@ class FOPID:
             if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
                 raise ModelError(f"controller {name} must be a finite real number, got {v!r}")
             object.__setattr__(self, name, float(v))
+            if name in ("kp", "ki", "kd") and abs(float(v)) > MAX_GAIN:
+                raise ModelError(f"controller {name} = {float(v):g}: |{name}| must be <= {MAX_GAIN:g} (products of the "
+                                 "loop's coefficients, squared by the exact analysis, would overflow)")
         if not 0.0 <= self.lam <= 2.0:
             raise ModelError(f"controller lam must be in [0, 2], got {self.lam}")
         if not 0.0 <= self.mu <= 2.0:

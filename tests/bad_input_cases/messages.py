@@ -173,6 +173,11 @@ CASES = [
              stderr=r"argument --kp: expected a finite number"),
     cli_case("msg-ki-inf", ["analyze", TABLE1, "--kp", "1", "--ki=-inf"], exit=2,
              stderr=r"argument --ki: expected a finite number"),
+    cli_case("msg-kd-huge", ["analyze", EQ9, *PI_ARGS, "--kd", "1e308"], exit=2,
+             stderr=r"argument --kd: \|value\| must be <= 1e\+100"),  # before: LinAlgError from infs
+    raises_case("msg-fopid-gain-overflow", lambda: _fopid(1e200, 1.0), ValueError, r"controller kp = 1e\+200: \|kp\| must be"),
+    file_case("msg-design-bound-huge", FIRST_ORDER + "[controller]\nkp = [0, 1e300]\n", ["tune", "{file}"], exit=2,
+              stderr=r"controller\.kp: gains must lie in \[-1e\+100, 1e\+100\]"),
     cli_case("msg-lam-5", ["analyze", TABLE1, *PI_ARGS, "--lam", "5"], exit=2, stderr=r"argument --lam: must be in"),
     cli_case("msg-lam-double-dash", ["analyze", TABLE1, *PI_ARGS, "--lam=--"], exit=2,
              stderr=r"argument --lam: expected one value"),  # before: TypeError traceback
@@ -224,6 +229,12 @@ CASES = [
     _internal_error_case("msg-internal-recursion-exit-3", RecursionError("maximum recursion depth exceeded")),
     _internal_error_case("msg-internal-fpe-exit-3", FloatingPointError("overflow encountered in multiply")),
 ]
+
+
+def _fopid(kp: float, ki: float):
+    from autotune.models import FOPID
+
+    return FOPID(kp, ki)
 
 
 def _zero_load_ise() -> float:
