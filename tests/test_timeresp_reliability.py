@@ -114,3 +114,101 @@ def test_fo_dead_time_estimate_does_not_depend_on_the_horizon():
     diff = float(np.max(np.abs(short.y - long.y[: short.y.size])))
     assert diff <= short.error_estimate + long.error_estimate, (diff, short.error_estimate, long.error_estimate)
     assert math.isfinite(short.error_estimate) and short.error_estimate < 1e-8
+
+
+# ----- class 5: the step against the loop's fastest closed-loop mode; unstable loops --------------------
+
+def _dense_step(num, den, horizon, n=400_001):
+    """python-control's exact (matrix-exponential, first-order hold) step response on a dense grid."""
+    import control
+
+    t = np.linspace(0.0, horizon, n)
+    return t, control.forced_response(control.tf(num, den), t, np.ones_like(t)).outputs
+
+
+@pytest.mark.parametrize("K", [30.0, 300.0, 3000.0])
+def test_fast_loop_metrics_match_python_control(K):
+    """C = K (1 + 1/s) on 1/((s+1)(0.1 s+1)): overshoot and IAE from loop_metrics (which refines the step
+    where the loop needs it) against python-control on a dense grid. On the fixed 1 ms grid K = 3000 gave a
+    false overshoot and IAE wrong by a factor ~2."""
+    from autotune.analysis.metrics import loop_metrics
+    from autotune.models import pi
+
+    g = FractionalTF.parse("1/((s+1)(0.1 s+1))")
+    m = loop_metrics(g, pi(K, K), horizon_s=1.0).setpoint
+    # T = K (s+1) / (0.1 s^3 + 1.1 s^2 + (1 + K) s + K)
+    t, y = _dense_step([K, K], [0.1, 1.1, 1.0 + K, K], 1.0)
+    overshoot = 100.0 * max(0.0, float(y.max()) - 1.0)
+    iae = float(np.sum(0.5 * (np.abs(1 - y[1:]) + np.abs(1 - y[:-1]))) * (t[1] - t[0]))
+    assert m.overshoot_pct == pytest.approx(overshoot, abs=0.05), (m.overshoot_pct, overshoot)
+    assert m.iae == pytest.approx(iae, rel=2e-3), (m.iae, iae)
+
+
+def test_simulate_refuses_a_step_the_loop_does_not_resolve():
+    from autotune.analysis.metrics import response_metrics
+    from autotune.analysis.simulate import simulate
+    from autotune.analysis.timeresp import reference_response
+    from autotune.errors import AnalysisError, ModelError
+    from autotune.models import pi
+
+    g = FractionalTF.parse("1/(s+1)")
+    with pytest.raises(ModelError, match=r"dt_s = 0\.001 s \(--dt\) is too coarse.*use dt_s <= 1e-05"):
+        simulate(g, pi(1e4, 1e4), "setpoint", 1.0, 1e-3)
+    # the reference samples are exact on any grid, but metrics from a grid that misses the transient are not
+    with pytest.raises(AnalysisError, match="does not resolve the loop's fastest closed-loop mode"):
+        response_metrics(reference_response(g, pi(1e4, 1e4), "setpoint", 1.0, 1e-3))
+    ok = simulate(g, pi(1e4, 1e4), "setpoint", 1e-2, 1e-5)   # y = 1 - e^{-K t}
+    assert np.max(np.abs(ok.y - (1 - np.exp(-1e4 * ok.t_s)))) < 5e-4
+
+
+@pytest.mark.parametrize("text,kp,ki,horizon", [
+    ("1/((s+1)^3)", 30.0, 0.0, 60.0),     # poles 0.45 +- 2.7j: grows by 1e11
+    ("1/(s-1)", 0.5, 0.2, 18.0),          # open-loop unstable too (kernels grow like e^t, the loop e^{t/4})
+])
+def test_unstable_loops_match_python_control(text, kp, ki, horizon):
+    """An unstable loop's response is reported as it is: finite, growing, said so in the notes, and right
+    (relative to its envelope) at every sample, the early ones included (they were swamped before)."""
+    import control
+
+    from autotune.analysis.simulate import simulate
+    from autotune.analysis.timeresp import GROWTH_NOTE
+    from autotune.models import pi
+
+    g = FractionalTF.parse(text)
+    r = simulate(g, pi(kp, ki), "setpoint", horizon, 1e-3, "stepping")
+    n0, d0, _ = g.split_delay()
+    num = [c.coef for c in sorted(n0.terms, key=lambda x: -x.order)]
+    den = np.zeros(int(d0.degree) + 1)
+    for term in d0.terms:
+        den[int(d0.degree - term.order)] += term.coef
+    sys = control.feedback(control.tf([kp, ki], [1, 0]) * control.tf(num, list(den)))
+    exact = control.forced_response(sys, r.t_s, np.ones_like(r.t_s)).outputs
+    envelope = np.maximum.accumulate(np.abs(exact))
+    # second order: the phase of a growing mode drifts by ~(h |p|)^2 |p| t / 12, 1e-4 over 60 s here
+    assert np.max(np.abs(r.y - exact) / np.maximum(envelope, 1.0)) < 2e-4
+    assert abs(r.y[1] - exact[1]) < 1e-9
+    assert any(note.startswith(GROWTH_NOTE) for note in r.notes), r.notes
+
+
+def test_unstable_loop_overflow_is_cut_and_said():
+    from autotune.analysis.simulate import simulate
+    from autotune.models import pi
+
+    g = FractionalTF.parse("exp(-1 s)/(s+1)")
+    r = simulate(g, pi(10.0, 5.0), "setpoint", 800.0, 2e-3)
+    assert r.t_s[-1] < 800.0 and np.all(np.isfinite(r.y)) and np.max(np.abs(r.y)) > 1e290
+    assert np.all(r.y[r.t_s <= 1.0] == pytest.approx(0.0, abs=1e-15))   # nothing before the dead time
+    assert any("truncated" in note for note in r.notes), r.notes
+
+
+def test_grid_ends_at_t_final():
+    """A t_final that is not a multiple of dt: the grid is uniform and ends at t_final (the step reduced,
+    said in the notes) in every method; it stopped at 0.9 s for dt = 0.3 before."""
+    from autotune.analysis.simulate import simulate
+    from autotune.models import pi
+
+    g = FractionalTF.parse("1/(s+1)")
+    for method in ("stepping", "reference"):
+        r = simulate(g, pi(0.1, 0.05), "setpoint", 1.0, 0.3, method)
+        assert r.t_s[-1] == 1.0 and np.allclose(np.diff(r.t_s), 0.25), (method, r.t_s)
+        assert any("not a multiple" in n for n in r.notes), (method, r.notes)

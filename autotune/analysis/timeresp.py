@@ -344,18 +344,36 @@ def _reference_delayed(loop: FractionalTF, q: QuasiPolynomial, sig: _Signals, wh
         lead = _lead(r_qp) / _lead(d) ** 2
         best = None
         parts, part_est = [], []
+        shift = int(round(tau / dt))
+        aligned = (cands[-1] > 1 and abs(shift * dt - tau) <= tol_x and t.size > shift + 1
+                   and talbot_encloses(open_loop, horizon - tau, 24))
+        if aligned:  # t - j tau lies on the grid for every j: one evaluation of R, N0, D serves every term
+            x = t[1:t.size - shift]
+            sub = _check_rows(x.size)
+            main = _talbot_power_terms(evr, x, cands[-1], 32)
+            check = _talbot_power_terms(evr, x[sub], cands[-1], 24)
         for j in range(1, cands[-1] + 1):
             beta = beta1 + (j - 1) * rho
             jump = lead * (-_lead(n0) / _lead(d)) ** (j - 1) if abs(beta) < 1e-12 else 0.0
+            if aligned:
+                f = np.zeros(t.shape)
+                if j * shift < t.size:
+                    f[j * shift] = jump
+                    f[j * shift + 1:] = main[j - 1, : t.size - j * shift - 1]
+                inside = sub < t.size - j * shift - 1
+                ej = 2.0 * float(np.max(np.abs(main[j - 1, sub[inside]] - check[j - 1, inside]), initial=0.0))
+                parts.append(f)
+                part_est.append(ej)
+                continue
 
             def Fj(s, j=j):
                 rr, nn, dd = evr(s)
                 return rr / (s * dd * dd) * (-nn / dd) ** (j - 1)
 
-            f, ej, sub = _invert_term(Fj, t - j * tau, tol_x, jump, open_loop, j + 1, d)
+            f, ej, sub_used = _invert_term(Fj, t - j * tau, tol_x, jump, open_loop, j + 1, d)
             parts.append(f)
             part_est.append(ej)
-            subtracted |= sub
+            subtracted |= sub_used
         for n_terms in cands:
             v = vals + sum(parts[:n_terms], np.zeros(t.shape))
             ab = absum + sum((np.abs(p) for p in parts[:n_terms]), np.zeros(t.shape))
@@ -452,9 +470,7 @@ def _invert_term(F, x: np.ndarray, tol_x: float, jump: float, open_loop: np.ndar
     vals = np.empty(xp.shape)
     for lo in range(0, xp.size, _CHUNK):
         vals[lo:lo + _CHUNK] = _talbot_rows(rem, xp[lo:lo + _CHUNK], 32)
-    # the check rule on a subsample (every octave's start, and evenly spaced samples)
-    sub = np.unique(np.concatenate([np.linspace(0, xp.size - 1, 64).astype(int),
-                                    np.minimum(2 ** np.arange(int(math.log2(xp.size)) + 1) - 1, xp.size - 1)]))
+    sub = _check_rows(xp.size)   # the check rule on a subsample
     err = float(np.max(np.abs(vals[sub] - _talbot_rows(rem, xp[sub], 24))))
     if parts:
         modal = np.zeros(xp.shape, dtype=complex)
@@ -465,6 +481,30 @@ def _invert_term(F, x: np.ndarray, tol_x: float, jump: float, open_loop: np.ndar
         vals += modal.real
     out[pos] = vals
     return out, 2.0 * err, bool(parts)
+
+
+def _check_rows(n: int) -> np.ndarray:
+    """The subsample of n samples on which a second rule checks the first: every octave's start and
+    64 evenly spaced samples."""
+    return np.unique(np.concatenate([np.linspace(0, n - 1, 64).astype(int),
+                                     np.minimum(2 ** np.arange(int(math.log2(max(n, 1))) + 1) - 1, n - 1)]))
+
+
+def _talbot_power_terms(evr, x: np.ndarray, n_terms: int, n_nodes: int) -> np.ndarray:
+    """``f_j(x)`` (rows j = 1..n_terms) of ``P W^(j-1)``, ``P = R/(s D^2)``, ``W = -N0/D``, by Talbot at
+    every x > 0: R, N0 and D are evaluated once per node and the powers of W accumulated."""
+    out = np.empty((n_terms, x.size))
+    for lo in range(0, x.size, _CHUNK):
+        xs = x[lo:lo + _CHUNK]
+        s, w = talbot_nodes(xs, n_nodes)
+        with np.errstate(all="ignore"):
+            rr, nn, dd = evr(s)
+            acc = w * (rr / (s * dd * dd))
+            ww = -nn / dd
+            for j in range(n_terms):
+                out[j, lo:lo + xs.size] = np.real(acc.sum(axis=1))
+                acc = acc * ww
+    return out
 
 
 def _talbot_rows(F, x: np.ndarray, n_nodes: int) -> np.ndarray:
