@@ -247,6 +247,17 @@ def test_non_utf8_file_is_named(tmp_path):
     assert msg.startswith(f"{f}: not UTF-8 text (byte 0xe9 at offset "), msg
 
 
+def test_deeply_nested_toml_and_a_byte_order_mark(tmp_path):
+    f = tmp_path / "deep.toml"
+    f.write_text('schema = "autotune.problem/1"\n[plant]\nnum = ' + "[" * 5000 + "]" * 5000 + "\n")
+    with pytest.raises(ProblemFileError, match="nested too deeply") as info:  # was a RecursionError
+        load_problem(f)
+    assert str(info.value).startswith(f"{f}: ")
+    g = tmp_path / "bom.toml"
+    g.write_bytes(b"\xef\xbb\xbf" + BASE.encode())
+    assert load_problem(g).plant.freqresp(2.0) == pytest.approx(1 / (2j + 1), rel=1e-15)
+
+
 def test_directory_is_not_a_problem_file(tmp_path):
     with pytest.raises(ProblemFileError, match="is a directory, not a problem file") as info:
         load_problem(tmp_path)

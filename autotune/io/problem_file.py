@@ -230,7 +230,7 @@ def load_problem(path) -> Problem:
     """Read a problem file; errors name the file and the key path."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        text = p.read_text(encoding="utf-8-sig")  # UTF-8; a leading byte-order mark is dropped
     except FileNotFoundError:
         raise ProblemFileError(f"{p}: no such problem file") from None
     except IsADirectoryError:
@@ -244,6 +244,8 @@ def load_problem(path) -> Problem:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ProblemFileError(f"{p}: not valid TOML: {exc}") from None
+    except RecursionError:  # tomllib recurses once per nesting level: bounded by the stack, then refused
+        raise ProblemFileError(f"{p}: arrays or inline tables nested too deeply to be a problem file") from None
     try:
         return load_problem_dict(data, str(p))
     except ProblemFileError as exc:

@@ -158,6 +158,10 @@ CASES = [
     # ---- problem files name themselves and their keys ----
     file_case("msg-non-utf8-file-named", b'schema = "autotune.problem/1"\n# \xff\xfe\n[plant]\nexpr = "1/(s+1)"\n',
               ["analyze", "{file}", *PI_ARGS], exit=2, stderr=r"p\.toml: not UTF-8 text \(byte 0xff at offset 32\)"),
+    file_case("msg-toml-nested-too-deeply", HEAD + "[plant]\nnum = " + "[" * 5000 + "]" * 5000 + "\n",
+              ["analyze", "{file}", *PI_ARGS], exit=2, stderr=r"p\.toml: arrays or inline tables nested too deeply"),
+    file_case("msg-utf8-bom-is-accepted", "\ufeff" + FIRST_ORDER, ["analyze", "{file}", *PI_ARGS, "--no-metrics"], exit=0,
+              stdout=r"PM\s+90 deg at 1\.0* rad/s"),  # L = 1/s: PM 90 deg at 1 rad/s; before: "Invalid statement"
     file_case("msg-directory-is-not-a-problem", "", ["analyze", "{dir}", *PI_ARGS], exit=2,
               stderr=r"is a directory, not a problem file"),
     file_case("msg-relay-seed-fractional", FIRST_ORDER + "[relay]\nseed = 1.5\n", ["relay", "{file}"], exit=2,
