@@ -251,12 +251,16 @@ class LoopMetrics:
 #: loop_metrics refines the step to resolve the loop's fastest mode, up to this many steps per response
 #: (~10 s and ~0.8 GB for the stepping mode)
 MAX_METRIC_STEPS = 2_000_000
+#: the same for fractional-order plants, whose responses (reference mode) and stepping kernels need an
+#: inverse Laplace transform per sample (~0.1 ms each): ~20 s
+MAX_METRIC_STEPS_FO = 200_000
 
 
 def metric_step_s(plant: FractionalTF, controller: FOPID, horizon_s: float, dt_s: float) -> float:
     """The step for sampled metrics over ``horizon_s``: ``dt_s``, or finer where the loop's fastest
     closed-loop mode needs it (``dt * w_fast <= STEP_LIMIT``), always a divisor of ``horizon_s``.
-    Raises ``AnalysisError`` when that takes more than ``MAX_METRIC_STEPS`` steps (checked before any work)."""
+    Raises ``AnalysisError`` when that takes more than ``MAX_METRIC_STEPS`` steps (``MAX_METRIC_STEPS_FO``
+    for fractional-order plants), checked before any work."""
     for name, v in (("horizon_s", horizon_s), ("dt_s", dt_s)):
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
             raise AnalysisError(f"{name} must be a finite number > 0, got {v!r}")
@@ -264,10 +268,11 @@ def metric_step_s(plant: FractionalTF, controller: FOPID, horizon_s: float, dt_s
     w_fast = fastest_mode_rad_s(plant, controller)
     h = dt_s if step_resolves(dt_s, w_fast) else STEP_LIMIT / w_fast
     n = math.ceil(horizon_s / h * (1 - 1e-12))
-    if n > MAX_METRIC_STEPS:
+    cap = MAX_METRIC_STEPS if plant.is_integer_order else MAX_METRIC_STEPS_FO
+    if n > cap:
         raise AnalysisError(
             f"the loop's fastest closed-loop mode (~{w_fast:.3g} rad/s) needs {n:.3g} steps of {h:.3g} s over the "
-            f"metrics' horizon {horizon_s:g} s; the limit is {MAX_METRIC_STEPS:.3g} steps: shorten the horizon")
+            f"metrics' horizon {horizon_s:g} s; the limit is {cap:.3g} steps: shorten the horizon")
     return horizon_s / n
 
 
