@@ -260,7 +260,10 @@ def _plot_tuning(problem, r, path) -> None:
     region = stability_region(problem.plant, c.lam if 0 < c.lam < 2 else 1.0, kp_range, ki_range,
                               spec=MarginSpec(gm, pm) if (gm or pm) else None, resolution=200)
     limit = getattr(problem.constraint("u_peak_setpoint"), "bound", None)
-    plots.plot_tuning(region, simulate(problem.plant, c, "setpoint", problem.horizon_s, 1e-3), c.kp, c.ki, path,
+    from autotune.analysis.metrics import metric_step_s  # 1 ms, or finer where the loop's fastest mode needs it
+
+    h = metric_step_s(problem.plant, c, problem.horizon_s, 1e-3)
+    plots.plot_tuning(region, simulate(problem.plant, c, "setpoint", problem.horizon_s, h), c.kp, c.ki, path,
                       f"{problem.name}: {r.family} C(s) = {c}, ISE {r.objective:.6g} ({r.solver})", limit)
 
 
