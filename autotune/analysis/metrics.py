@@ -264,7 +264,8 @@ def metric_step_s(plant: FractionalTF, controller: FOPID, horizon_s: float, dt_s
     for name, v in (("horizon_s", horizon_s), ("dt_s", dt_s)):
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
             raise AnalysisError(f"{name} must be a finite number > 0, got {v!r}")
-    check_steps(horizon_s / dt_s, f"the metrics' grid over horizon_s = {horizon_s:g} s")
+    check_steps(horizon_s / dt_s, f"the time-domain metrics over horizon_s = {horizon_s:g} s with dt {dt_s:g} s",
+                "shorten the horizon ([evaluation] horizon_s, --horizon)")
     w_fast = fastest_mode_rad_s(plant, controller)
     h = dt_s if step_resolves(dt_s, w_fast) else STEP_LIMIT / w_fast
     n = math.ceil(horizon_s / h * (1 - 1e-12))

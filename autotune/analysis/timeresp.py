@@ -64,13 +64,13 @@ MEMORY_LIMIT_BYTES = 2_000_000_000
 BYTES_PER_STEP = 400
 
 
-def check_steps(n_steps: int, what: str = "the time grid") -> None:
+def check_steps(n_steps: int, what: str = "the time grid",
+                fix: str = "choose a larger dt_s (--dt) or a shorter t_final_s (--t-final)") -> None:
     """Raise a typed error when ``n_steps`` samples would need more than ``MEMORY_LIMIT_BYTES``."""
     need = float(n_steps) * BYTES_PER_STEP
     if need > MEMORY_LIMIT_BYTES:
         raise ModelError(f"{what}: {n_steps:.4g} steps need {need / 1e9:.3g} GB; the limit is "
-                         f"{MEMORY_LIMIT_BYTES / 1e9:g} GB ({MEMORY_LIMIT_BYTES // BYTES_PER_STEP:.3g} steps): "
-                         "choose a larger dt_s (--dt) or a shorter t_final_s (--t-final)")
+                         f"{MEMORY_LIMIT_BYTES / 1e9:g} GB ({MEMORY_LIMIT_BYTES // BYTES_PER_STEP:.3g} steps): {fix}")
 
 
 def grid_steps(t_final_s: float, dt_s: float) -> tuple[int, bool]:
