@@ -10,8 +10,10 @@ where ``a_lo`` and ``a_hi`` are the lowest and highest orders of Q. Delay-free Q
 ``Q(jw) = A(w) + j B(w)`` with generalized polynomials A and B whose every
 positive root is found exactly; between consecutive roots Q stays in one quadrant,
 so the phase is tracked exactly by sampling once per interval. With dead time the
-phase is tracked on an adaptive grid up to the frequency beyond which ``|L| < 1/2``
-and ``arg D`` (delay-free) is tracked exactly from there on.
+phase is tracked exactly between the gain crossovers of ``L = N0/D0 e^{-s tau}``: where
+``|L| < 1`` through ``D (1 + L)``, where ``|L| > 1`` through ``N0 e^{-s tau} (1 + 1/L)``, each
+factor ``1 + .`` staying in ``Re > 0`` (:func:`_delayed_arg_increment`): no grid, whatever
+the gain or the delay (a loop with several delays falls back to an adaptive grid).
 
 Cross-check: Matignon's theorem on the polynomial in ``w = s**(1/m)`` for commensurate
 orders (:func:`matignon`).
@@ -258,8 +260,141 @@ def indented_arg_increment(q: QuasiPolynomial, w_axis) -> float:
     return total + arg_increment(q, w_prev, math.inf)[0]
 
 
+def _log_value(q: QuasiPolynomial, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(log|Q(j e^x)|, Q/|Q|)`` for a delay-free Q, scaled so no w overflows.
+
+    High degree (:func:`needs_cells`): from certified local Taylor cells (the multiplied-out
+    sum loses its digits near root clusters).
+    """
+    x = np.atleast_1d(np.asarray(x, dtype=float))
+    c = integer_coefs(q) if needs_cells(q, what="stability") else None
+    if c is not None:
+        v, _, logm = local_taylor(c, x)
+        val, m = v[0], logm
+    else:
+        coef = np.array([t.coef for t in q.terms])
+        orders = np.array([t.order for t in q.terms])
+        e = np.log(np.abs(coef))[:, None] + orders[:, None] * x[None, :]
+        m = e.max(axis=0)
+        val = (np.sign(coef)[:, None] * np.exp(e - m) * np.exp(1j * orders * np.pi / 2)[:, None]).sum(axis=0)
+    with np.errstate(divide="ignore"):
+        return m + np.log(np.abs(val)), val / np.where(val == 0, 1.0, np.abs(val))
+
+
+def delayed_intervals(n0: QuasiPolynomial, d0: QuasiPolynomial) -> tuple[np.ndarray, np.ndarray]:
+    """``(w_edges, high)``: the gain crossovers of ``N0/D0`` cut ``(0, inf)`` into intervals on which
+    ``|N0/D0| - 1`` keeps one sign; ``high[i]`` says ``|L| > 1`` on ``(w_edges[i], w_edges[i+1])``.
+
+    The crossovers are the exact roots of ``|N0(jw)|^2 = |D0(jw)|^2`` (delay-free); each interval is
+    classified at one interior point (log-midpoint; half / twice the end one at 0 / inf).
+    """
+    from autotune.analysis.margins import gain_crossovers  # margins imports this module
+
+    wg = np.asarray(gain_crossovers(n0, d0), dtype=float)
+    edges = np.concatenate([[0.0], wg, [math.inf]])
+    if wg.size == 0:
+        xs = np.array([0.0])
+    else:
+        lg = np.log(wg)
+        xs = np.concatenate([[lg[0] - math.log(2.0)], 0.5 * (lg[:-1] + lg[1:]), [lg[-1] + math.log(2.0)]])
+    ln, _ = _log_value(n0, xs)
+    ld, _ = _log_value(d0, xs)
+    return edges, ln > ld
+
+
 def _delayed_arg_increment(n: QuasiPolynomial, d: QuasiPolynomial) -> tuple[float, bool]:
-    """``Delta arg Q(jw)`` over ``(0, inf)`` for ``Q = D + N`` with dead time in N."""
+    """``Delta arg Q(jw)`` over ``(0, inf)`` for ``Q = D + N`` with dead time in N.
+
+    ``N = N0 e^{-s tau}`` (one delay): exact, no frequency grid. Between consecutive gain
+    crossovers of ``L = N/D`` (:func:`delayed_intervals`) either ``|L| < 1``, where
+    ``Q = D (1 + L)`` and ``Re(1 + L) > 0``, so ``Delta arg Q = Delta arg D + Delta Arg(1 + L)``;
+    or ``|L| > 1``, where ``Q = N0 e^{-j w tau} (1 + 1/L)`` with ``Re(1 + 1/L) > 0``, so
+    ``Delta arg Q = Delta arg N0 - tau Delta w + Delta Arg(1 + 1/L)``. The increments of the
+    delay-free N0 and D0 are exact (:func:`arg_increment`), the principal arguments need the
+    ends only: the work is two exact increments per gain crossover, whatever ``K tau``.
+    A closed-loop pole on the axis is ``L = -1``, so ``|L| = 1``: at a gain crossover.
+    Several delays in N: :func:`_delayed_arg_increment_grid`.
+    """
+    q = d + n
+    _low_term(q)
+    _high_term(q)
+    if len(n.delays()) != 1:
+        return _delayed_arg_increment_grid(n, d)
+    n0, tau = n.without_delay(), n.delays()[0]
+    edges, high = delayed_intervals(n0, d)
+
+    def l_at(w: float) -> complex:  # L(jw) (|L| <= ~1 near a crossover, so no overflow)
+        x = np.array([math.log(w)])
+        (ln, un), (ld, ud) = _log_value(n0, x), _log_value(d, x)
+        return complex(math.exp(min(ln[0] - ld[0], 700.0)) * un[0] / ud[0] * np.exp(-1j * w * tau))
+
+    on_axis = False
+    l_edge = {}
+    for w in edges[1:-1]:
+        l_edge[w] = l_at(float(w))
+        on_axis |= abs(1.0 + l_edge[w]) <= AXIS_TOL * 2.0
+    total = 0.0
+    for a, b, hi in zip(edges[:-1], edges[1:], high):
+        if hi:  # |L| > 1: arg N0 - w tau + Arg(1 + 1/L)
+            total += arg_increment(n0, a, b)[0]
+            if not math.isfinite(b):
+                raise AnalysisError("|L| > 1 at high frequency with dead time: the loop is not strictly proper")
+            total -= tau * (b - a)
+            end_b = 1.0 + 1.0 / l_edge[b]
+            end_a = 1.0 + (1.0 / l_edge[a] if a > 0 else _inv_l_at_zero(n0, d))
+        else:  # |L| < 1: arg D + Arg(1 + L)
+            total += arg_increment(d, a, b)[0]
+            end_b = 1.0 + (l_edge[b] if math.isfinite(b) else 0.0)
+            end_a = 1.0 + (l_edge[a] if a > 0 else _l_at_zero(n0, d))
+        total += math.atan2(end_b.imag, end_b.real) - math.atan2(end_a.imag, end_a.real)
+    return float(total), on_axis
+
+
+def _l_at_zero(n0: QuasiPolynomial, d0: QuasiPolynomial) -> complex:
+    """``lim_{w->0+} L(jw)`` where ``|L| < 1`` near 0 (then N0's lowest order >= D0's)."""
+    an, ad = n0.lowest_order, d0.lowest_order
+    if an > ad:
+        return 0.0
+    cn = sum(t.coef for t in n0.terms if t.order == an)
+    cd = sum(t.coef for t in d0.terms if t.order == ad)
+    return complex(cn / cd)
+
+
+def _inv_l_at_zero(n0: QuasiPolynomial, d0: QuasiPolynomial) -> complex:
+    """``lim_{w->0+} 1/L(jw)`` where ``|L| > 1`` near 0."""
+    an, ad = n0.lowest_order, d0.lowest_order
+    if ad > an:
+        return 0.0
+    cn = sum(t.coef for t in n0.terms if t.order == an)
+    cd = sum(t.coef for t in d0.terms if t.order == ad)
+    return complex(cd / cn)
+
+
+#: Grid points of the fallback (several delays): a finer need is an AnalysisError, not a guess.
+MAX_DELAY_GRID = 400_000
+
+
+def _log_tail_start(d: QuasiPolynomial, n: QuasiPolynomial, gain: float, x0: float) -> float | None:
+    """Smallest ``x = log w >= x0`` on a 0.5-step lattice from which the term bound gives
+    ``sum |n_k| w^a_k < gain (|d_top| w^top - sum_rest |d_k| w^a_k)`` (so ``|N/D| < gain`` for good:
+    the bound is monotone in w), worked in log w so no power overflows; None past w = 1e300.
+    """
+    top = d.terms[0]
+    cd = np.array([abs(t.coef) for t in d.terms[1:]])
+    ad = np.array([t.order for t in d.terms[1:]])
+    cn = np.array([abs(t.coef) for t in n.terms])
+    an = np.array([t.order for t in n.terms])
+    xs = np.arange(x0, math.log(1e300) + 0.5, 0.5)
+    rest_d = (cd[:, None] * np.exp((ad[:, None] - top.order) * xs[None, :])).sum(axis=0) if cd.size else 0.0
+    up_n = (cn[:, None] * np.exp((an[:, None] - top.order) * xs[None, :])).sum(axis=0)
+    ok = up_n < gain * (abs(top.coef) - rest_d)
+    if not ok.any():
+        return None
+    return float(xs[int(np.argmax(ok))])
+
+
+def _delayed_arg_increment_grid(n: QuasiPolynomial, d: QuasiPolynomial) -> tuple[float, bool]:
+    """``Delta arg Q(jw)`` for ``Q = D + N`` whose N has terms with different delays: an adaptive grid."""
     q = d + n
     a_lo, c_lo = _low_term(q)
     _high_term(q)
@@ -275,18 +410,17 @@ def _delayed_arg_increment(n: QuasiPolynomial, d: QuasiPolynomial) -> tuple[floa
     else:
         raise AnalysisError("could not bound the characteristic function near s = 0")
     # high end: |L| < 1/2 from w_x on, so 1 + L cannot wind; arg D is tracked exactly
-    top = d.terms[0]
-    w_x = max(w_lo * 2, 1.0)
-    for _ in range(400):
-        lower_d = abs(top.coef) * w_x**top.order - sum(abs(t.coef) * w_x**t.order for t in d.terms[1:])
-        if lower_d > 0 and 2 * sum(abs(t.coef) * w_x**t.order for t in n.terms) < lower_d:
-            break
-        w_x *= 2.0
-    else:
+    x_x = _log_tail_start(d, n.without_delay(), 0.5, math.log(max(w_lo * 2, 1.0)))
+    if x_x is None:
         raise AnalysisError("could not bound the loop gain at high frequency (is the loop strictly proper?)")
+    w_x = math.exp(x_x)
+    n_lin = (w_x - w_lo) * tau_max / (math.pi / 8)
+    if n_lin > MAX_DELAY_GRID:  # checked before the work: a coarser grid would alias the delay's phase roll
+        raise AnalysisError(f"dead time: tracking the phase of 1 + L up to {w_x:.3g} rad/s needs {n_lin:.3g} grid "
+                            f"points (limit {MAX_DELAY_GRID}) with several delays in the loop")
     grid = np.unique(np.concatenate([
         np.geomspace(w_lo, w_x, max(int(30 * math.log10(w_x / w_lo)), 8)),
-        np.linspace(w_lo, w_x, int(min((w_x - w_lo) * tau_max / (math.pi / 8), 400_000)) + 2),
+        np.linspace(w_lo, w_x, int(n_lin) + 2),
     ]))
     # high degree: Q(jw) = D(jw) (1 + L(jw)) with D from certified local Taylor cells, since D
     # multiplied out loses too many digits near its root clusters (a_lo, c_lo as before)
@@ -305,6 +439,8 @@ def _delayed_arg_increment(n: QuasiPolynomial, d: QuasiPolynomial) -> tuple[floa
         big = np.nonzero(np.abs(_wrap(np.diff(ang))) > math.pi / 3)[0]
         if big.size == 0:
             break
+        if grid.size + big.size > 2 * MAX_DELAY_GRID:
+            raise AnalysisError(f"dead time: the phase of 1 + L needs more than {2 * MAX_DELAY_GRID} grid points")
         grid = np.sort(np.concatenate([grid, 0.5 * (grid[big] + grid[big + 1])]))
     else:
         raise AnalysisError("phase of the characteristic function could not be resolved on the imaginary axis")
@@ -324,6 +460,8 @@ def _delayed_arg_increment(n: QuasiPolynomial, d: QuasiPolynomial) -> tuple[floa
     # arg Q = arg D + arg(1 + L); from w_x to inf: 1 + L -> 1 without winding
     tail = d_tail - math.atan2(l_x.imag, 1.0 + l_x.real)
     return float(start + mid + tail), on_axis
+
+
 
 
 def rhp_zeros(q: QuasiPolynomial) -> tuple[int, bool, float]:
@@ -370,7 +508,8 @@ def closed_loop_stability(loop: FractionalTF) -> StabilityVerdict:
                      "|L| -> inf there")
     if q.has_delay:
         delta, on_axis = _delayed_arg_increment(loop.num, loop.den)
-        method = "argument principle, adaptive grid (dead time)"
+        method = ("argument principle, exact between gain crossovers (dead time)" if len(loop.num.delays()) == 1
+                  else "argument principle, adaptive grid (several dead times)")
     else:
         q_axis = axis_roots(q)
         if q_axis.size:  # closed-loop poles on the axis: indent around them, count the others
