@@ -77,12 +77,12 @@ def integer(lo: int, hi: int | None = None):
 
 
 def gain(text: str) -> float:
-    """A controller gain: finite, ``|v| <= MAX_GAIN`` (see :data:`autotune.models.controllers.MAX_GAIN`)."""
-    from autotune.models.controllers import MAX_GAIN
+    """A controller gain: finite, 0 or ``MIN_GAIN <= |v| <= MAX_GAIN`` (:mod:`autotune.models.controllers`)."""
+    from autotune.models.controllers import MAX_GAIN, MIN_GAIN
 
     v = _number(text)
-    if abs(v) > MAX_GAIN:
-        raise argparse.ArgumentTypeError(f"|value| must be <= {MAX_GAIN:g}, got {text!r}")
+    if abs(v) > MAX_GAIN or 0 < abs(v) < MIN_GAIN:
+        raise argparse.ArgumentTypeError(f"must be 0 or have {MIN_GAIN:g} <= |value| <= {MAX_GAIN:g}, got {text!r}")
     return v
 
 

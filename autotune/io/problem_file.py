@@ -10,7 +10,7 @@ import tomllib
 from pathlib import Path
 
 from autotune.errors import ModelError, ProblemFileError
-from autotune.models.controllers import MAX_GAIN
+from autotune.models.controllers import MAX_GAIN, MIN_GAIN
 from autotune.models.dc_motor import DCMotor
 from autotune.models.fractional_tf import FractionalTF
 from autotune.problem import FAMILIES, PARAMETERS, Constraint, DesignSpace, Problem, objective_term_error
@@ -140,6 +140,8 @@ def parse_design(table: dict, path: str = "controller") -> DesignSpace:
             _fail(f"{path}.{name}", f"low {lo:g} exceeds high {hi:g}")
         if name in ("kp", "ki", "kd") and max(abs(lo), abs(hi)) > MAX_GAIN:
             _fail(f"{path}.{name}", f"gains must lie in [-{MAX_GAIN:g}, {MAX_GAIN:g}], got [{lo:g}, {hi:g}]")
+        if name in ("kp", "ki", "kd") and any(0 < abs(v) < MIN_GAIN for v in (lo, hi)):
+            _fail(f"{path}.{name}", f"a nonzero gain bound must have magnitude >= {MIN_GAIN:g} (use 0), got [{lo:g}, {hi:g}]")
         if name in ("lam", "mu") and not (0.0 < lo and hi < 2.0):
             _fail(f"{path}.{name}", f"orders must lie in (0, 2), got [{lo:g}, {hi:g}]")
         bounds.append((name, lo, hi))
