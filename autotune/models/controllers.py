@@ -16,7 +16,9 @@ from autotune.models.fractional_tf import FractionalTF
 #: Largest |Kp|, |Ki|, |Kd|: the exact analysis squares products of loop coefficients (1e100^2 * 1e100 fits
 #: in double precision, 1e308 does not).
 MAX_GAIN = 1e100
-#: Smallest nonzero |Kp|, |Ki|, |Kd| (the same reason: 1e-100^2 * 1e-100 is still a normal double).
+#: Smallest nonzero |Kp|, |Ki|, |Kd| accepted from the user (CLI options, problem-file bounds): smaller
+#: ones underflow parts of the exact analysis (a 1e-320 Kp overflowed a break-frequency ratio). FOPID
+#: itself accepts them (its frequency response is exact); the analyses answer or raise AnalysisError.
 MIN_GAIN = 1e-100
 
 
@@ -42,9 +44,6 @@ class FOPID:
             if name in ("kp", "ki", "kd") and abs(float(v)) > MAX_GAIN:
                 raise ModelError(f"controller {name} = {float(v):g}: |{name}| must be <= {MAX_GAIN:g} (products of the "
                                  "loop's coefficients, squared by the exact analysis, would overflow)")
-            if name in ("kp", "ki", "kd") and 0.0 < abs(float(v)) < MIN_GAIN:
-                raise ModelError(f"controller {name} = {float(v):g}: a nonzero gain must have |{name}| >= {MIN_GAIN:g} "
-                                 "(use 0 for none; smaller ones underflow the exact analysis)")
         if not 0.0 <= self.lam <= 2.0:
             raise ModelError(f"controller lam must be in [0, 2], got {self.lam}")
         if not 0.0 <= self.mu <= 2.0:

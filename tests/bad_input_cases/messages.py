@@ -181,8 +181,8 @@ CASES = [
              stderr=r"argument --kd: must be 0 or have 1e-100 <= \|value\| <= 1e\+100"),  # before: LinAlgError from infs
     file_case("msg-kp-subnormal", DELAYED, ["analyze", "{file}", "--kp", "1e-320", "--ki", "2"], exit=2,
               stderr=r"argument --kp: must be 0 or have 1e-100"),  # before: OverflowError traceback
-    raises_case("msg-fopid-gain-subnormal", lambda: _fopid(1.0, 1e-320), ValueError,
-                r"controller ki = 9\.99989e-321: a nonzero gain must have \|ki\| >= 1e-100"),  # 1e-320 is subnormal
+    file_case("msg-design-bound-subnormal", FIRST_ORDER + "[controller]\nki = [1e-320, 1]\n", ["tune", "{file}"], exit=2,
+              stderr=r"controller\.ki: a nonzero gain bound must have magnitude >= 1e-100"),
     raises_case("msg-fopid-gain-overflow", lambda: _fopid(1e200, 1.0), ValueError, r"controller kp = 1e\+200: \|kp\| must be"),
     file_case("msg-design-bound-huge", FIRST_ORDER + "[controller]\nkp = [0, 1e300]\n", ["tune", "{file}"], exit=2,
               stderr=r"controller\.kp: gains must lie in \[-1e\+100, 1e\+100\]"),
