@@ -100,6 +100,8 @@ def convolution_loss(p: QuasiPolynomial, q: QuasiPolynomial) -> float:
     for ti in p.terms:
         for tj in q.terms:
             k = ti.coef * tj.coef
+            if k == 0.0:  # the product underflows: the convolution is not trustworthy as formed
+                return math.inf
             d = ti.order - tj.order
             key = round(ti.order + tj.order, 12)
             e = acc.setdefault(key, [0.0, 0.0, 0.0, 0])
@@ -134,15 +136,16 @@ def function_loss(p: QuasiPolynomial, q: QuasiPolynomial) -> float:
     per_coef = convolution_loss(p, q)
     if per_coef <= CELL_LOSS:
         return per_coef
-    err: dict[float, float] = {}
+    lerr: dict[float, float] = {}  # log of sum |p_i q_j| per power (logs: the products may underflow)
     cnt: dict[float, int] = {}
     for ti in p.terms:
         for tj in q.terms:
             key = round(ti.order + tj.order, 12)
-            err[key] = err.get(key, 0.0) + abs(ti.coef * tj.coef)
+            lk = math.log(abs(ti.coef)) + math.log(abs(tj.coef))
+            lerr[key] = float(np.logaddexp(lerr[key], lk)) if key in lerr else lk
             cnt[key] = cnt.get(key, 0) + 1
-    pw = np.array(sorted(err))
-    le = np.array([math.log((cnt[k] + 1) * U * err[k]) for k in sorted(err)])
+    pw = np.array(sorted(lerr))
+    le = np.array([math.log((cnt[k] + 1) * U) + lerr[k] for k in sorted(lerr)])
     bf = break_frequencies(p, q)
     bf = bf[np.isfinite(bf) & (bf > 0)]
     lo, hi = (math.log(bf.min()) - 5.0, math.log(bf.max()) + 5.0) if bf.size else (-5.0, 5.0)

@@ -29,7 +29,8 @@ from autotune.analysis.expsum import LOG_W_MAX, merge, positive_log_roots
 from autotune.analysis.frequency import analysis_band, cross_parts, log_grid, ratio_stationary_points
 from autotune.analysis.frequency import cell_note, needs_cells
 from autotune.analysis.local_taylor import cell_phase_crossovers, gain_crossings_log, integer_coefs
-from autotune.analysis.stability import AXIS_TOL, axis_roots, closed_loop_stability, format_w, relative_abs_at_log
+from autotune.analysis.stability import AXIS_TOL, arg_increment, axis_roots, closed_loop_stability, format_w
+from autotune.analysis.stability import log_tail_start, relative_abs_at_log
 from autotune.errors import AnalysisError
 from autotune.models.fractional_tf import FractionalTF
 from autotune.models.quasipolynomial import QuasiPolynomial
@@ -38,6 +39,12 @@ from autotune.models.quasipolynomial import QuasiPolynomial
 #: if none is found above it, the search goes on down to DELAY_TAIL_GAIN_MIN.
 DELAY_TAIL_GAIN = 1e-2
 DELAY_TAIL_GAIN_MIN = 1e-8
+#: Delay loops: at most this many phase crossovers are listed (the rest are counted, and the two
+#: beside the last gain crossover, which hold the gain margins, are listed too).
+MAX_DELAY_CROSSINGS = 10_000
+#: Grid points resolving the delay's phase roll (below the slow-phase frequency, and in the band
+#: of |L| near 1 for Ms); a larger need is an AnalysisError (crossovers) or a stated bound (Ms).
+MAX_DELAY_GRID = 400_000
 
 
 @dataclass(frozen=True)
@@ -251,55 +258,153 @@ def phase_crossovers_delay_free(n0: QuasiPolynomial, d0: QuasiPolynomial, notes:
 
 
 def _tail_frequency(n0: QuasiPolynomial, d0: QuasiPolynomial, gain: float) -> float:
-    """A frequency beyond which ``|N0/D0| < gain`` for good (strictly proper loops)."""
-    top = d0.terms[0]
-    w = 1.0
-    for _ in range(400):
-        lower_d = abs(top.coef) * w**top.order - sum(abs(t.coef) * w**t.order for t in d0.terms[1:])
-        upper_n = sum(abs(t.coef) * w**t.order for t in n0.terms)
-        if lower_d > 0 and upper_n < gain * lower_d:
-            return w
-        w *= 2.0
-    raise AnalysisError("could not bound the loop gain at high frequency")
+    """A frequency beyond which ``|N0/D0| < gain`` for good (strictly proper loops), found in log w."""
+    x = log_tail_start(d0, n0, gain, 0.0)
+    if x is None:
+        raise AnalysisError(f"dead time: |L| stays above {gain:g} up to 1e300 rad/s (the loop gain decays too "
+                            "slowly for its phase crossovers to be listed)")
+    return math.exp(x)
+
+
+def _log_deviation(q: QuasiPolynomial, x: np.ndarray) -> np.ndarray:
+    """``delta(x)`` with ``|d log Q(j e^x)/dx - deg Q| <= delta`` (inf where the top term does not dominate).
+
+    ``Q = c z^a (1 + e)``, ``x Q'/Q = (a + f)/(1 + e)`` with ``|e| <= E``, ``|f| <= F`` from the
+    other terms, so the deviation is at most ``(F + a E)/(1 - E)``; E and F decrease with x, so
+    a bound met at x holds beyond it. It bounds both ``d log|Q|/dx`` and ``d arg Q/dx``.
+    """
+    top = q.terms[0]
+    if len(q.terms) == 1:
+        return np.zeros(np.shape(x))
+    c = np.array([abs(t.coef) for t in q.terms[1:]]) / abs(top.coef)
+    a = np.array([t.order for t in q.terms[1:]])
+    r = c[:, None] * np.exp((a[:, None] - top.order) * np.asarray(x)[None, :])
+    e, f = r.sum(axis=0), (a[:, None] * r).sum(axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(e < 1.0, (f + top.order * e) / (1.0 - e), np.inf)
+
+
+def _slow_frequencies(n0: QuasiPolynomial, d0: QuasiPolynomial, delay_s: float, w_lo: float) -> tuple[float, float]:
+    """``(w_p, w_m)``: from ``w_p`` on ``|d arg(N0/D0)/dw| <= tau/2`` (so the phase of L falls at a rate
+    in ``[tau/2, 3 tau/2]``), from ``w_m`` on ``|N0/D0|`` strictly decreases (inf if not proved below 1e300)."""
+    xs = np.arange(min(math.log(w_lo), 0.0) - 1.0, LOG_W_MAX, 0.05)
+    dev = _log_deviation(n0, xs) + _log_deviation(d0, xs)
+    ok_p = dev <= 0.5 * delay_s * np.exp(xs)
+    ok_m = dev < d0.degree - n0.degree
+    w_p = math.exp(xs[int(np.argmax(ok_p))]) if ok_p.any() else math.inf
+    w_m = math.exp(xs[int(np.argmax(ok_m))]) if ok_m.any() else math.inf
+    return w_p, w_m
+
+
+def _grid_crossings(loop: FractionalTF, grid: np.ndarray, poles_w: np.ndarray, n0, d0) -> np.ndarray:
+    """Zeros of ``Im L`` with ``Re L <= 0`` at the sign changes of ``Im L`` on ``grid``, by vectorised
+    bisection to the last bit (64 halvings); cells across an axis pole of L are skipped."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        im = np.imag(loop.freqresp(grid))
+    across = np.zeros(grid.size - 1, bool)
+    for wp in poles_w:
+        across |= (grid[:-1] < wp) & (grid[1:] > wp)
+    i = np.nonzero((np.signbit(im[:-1]) != np.signbit(im[1:])) & ~across & np.isfinite(im[:-1]) & np.isfinite(im[1:]))[0]
+    a, b, sa = grid[i], grid[i + 1], np.signbit(im[i])
+    for _ in range(64):
+        m = 0.5 * (a + b)
+        with np.errstate(over="ignore", invalid="ignore"):
+            left = np.signbit(np.imag(loop.freqresp(m))) == sa
+        a, b = np.where(left, m, a), np.where(left, b, m)
+    w = 0.5 * (a + b)
+    if w.size == 0:
+        return w
+    with np.errstate(over="ignore", invalid="ignore"):
+        keep = np.real(loop.freqresp(w)) <= 0
+    keep &= _off_axis_singularities(np.log(w), n0, d0)
+    return w[keep]
 
 
 def phase_crossovers_delayed(loop: FractionalTF, n0, d0, delay_s: float, w_lo: float,
-                             poles_w=None) -> tuple[np.ndarray, float, float]:
+                             poles_w=None, wgc=None, notes: list[str] | None = None) -> tuple[np.ndarray, float, float]:
     """Phase crossovers of a delayed loop up to a tail frequency; returns (w, w_stop, tail_gain).
 
-    ``Im L`` changes sign through an axis pole of L (``poles_w``) without a zero: the grid
-    gets points a relative 1e-9 either side of each such pole, and the cell across it is skipped.
+    Below ``w_p`` (:func:`_slow_frequencies`) the grid takes 32 points per period of the delay;
+    from ``w_p`` on the phase of L falls at a rate in ``[tau/2, 3 tau/2]``, so two zeros of ``Im L``
+    are at least ``2 pi / (3 tau)`` apart and a grid of cells 0.9 times that wide sees each as one sign
+    change (exact listing). At most MAX_DELAY_CROSSINGS are listed: the others lie beyond the last
+    listed one ``w_cut``, are counted exactly from the phase (``Delta arg N0 - Delta arg D0 - tau Delta w``,
+    the delay-free increments exact) and said in ``notes``; when ``w_cut >= w_m`` (|L| decreasing)
+    their |L| is below ``|L(w_cut)|``, so the only ones that can hold a GM are the two beside the last
+    gain crossover, which are found and listed; the tail gain returned is then ``|L(w_cut)|``.
+    Past ``w_m`` not proved: an AnalysisError. ``Im L`` changes sign through an axis pole of L
+    (``poles_w``) without a zero: the cell across it is skipped.
     """
     if poles_w is None:
         poles_w = axis_roots(d0)
     poles_w = np.asarray(poles_w, dtype=float)
     if not loop.is_strictly_proper:
         raise AnalysisError("a delayed loop must be strictly proper for its phase crossovers to be finite in number")
-
-    def im_l(w):
-        return float(np.imag(loop.freqresp(w)))
+    tau = delay_s
+    w_p, w_m = _slow_frequencies(n0, d0, tau, w_lo)
+    h_slow = 0.9 * (2 * math.pi / 3) / tau
+    near_poles = np.concatenate([poles_w * (1 - 1e-9), poles_w * (1 + 1e-9)])
 
     gain, w_start = DELAY_TAIL_GAIN, 0.0
-    roots: list[float] = []
+    roots = np.empty(0)
     while True:
         w_stop = _tail_frequency(n0, d0, gain)
-        dw = (math.pi / 16) / delay_s
-        n_lin = int(min((w_stop - w_start) / dw, 200_000))
-        grid = np.unique(np.concatenate([log_grid(w_lo, w_stop, 80), np.linspace(w_start, w_stop, n_lin + 2)[1:]]))
-        grid = np.unique(np.concatenate([grid, poles_w * (1 - 1e-9), poles_w * (1 + 1e-9)]))
-        grid = grid[grid > w_start]
-        with np.errstate(over="ignore", invalid="ignore"):
-            im = np.imag(loop.freqresp(grid))
-        across = np.zeros(grid.size - 1, bool)
-        for wp in poles_w:
-            across |= (grid[:-1] < wp) & (grid[1:] > wp)
-        for i in np.nonzero((np.signbit(im[:-1]) != np.signbit(im[1:])) & ~across)[0]:
-            w = brentq(im_l, grid[i], grid[i + 1], xtol=1e-15, rtol=8.9e-16)
-            if np.real(loop.freqresp(w)) <= 0 and _off_axis_singularities(np.array([math.log(w)]), n0, d0)[0]:
-                roots.append(w)
-        if roots or gain <= DELAY_TAIL_GAIN_MIN:
-            return np.array(sorted(roots)), w_stop, gain
+        found = []
+        lo_end = min(w_p, w_stop)
+        if lo_end > w_start:  # the phase of N0/D0 may turn fast here: 32 points per delay period
+            n_lin = (lo_end - w_start) / ((math.pi / 16) / tau)
+            if n_lin > MAX_DELAY_GRID:  # checked before the work
+                raise AnalysisError(f"dead time: resolving the phase crossovers below {lo_end:.6g} rad/s needs "
+                                    f"{n_lin:.3g} grid points (limit {MAX_DELAY_GRID})")
+            grid = np.unique(np.concatenate([log_grid(w_lo, lo_end, 80), np.linspace(w_start, lo_end, int(n_lin) + 2),
+                                             near_poles]))
+            found.append(_grid_crossings(loop, grid[(grid > w_start) & (grid <= lo_end)], poles_w, n0, d0))
+        truncated = False
+        if w_stop > w_p:  # monotone phase: each zero of Im L one sign change of a cell narrower than their gap
+            a = max(w_p, w_start)
+            room = MAX_DELAY_CROSSINGS + 1 - sum(f.size for f in found)
+            b = min(w_stop, a + room * 4 * math.pi / tau + h_slow)  # theta falls >= 2 pi per 4 pi/tau: >= room
+            grid = np.unique(np.concatenate([np.linspace(a, b, int(math.ceil((b - a) / h_slow)) + 2), near_poles]))
+            found.append(_grid_crossings(loop, grid[(grid >= a) & (grid <= b)], poles_w, n0, d0))
+            truncated = b < w_stop
+        roots = np.unique(np.concatenate([roots] + found))
+        if roots.size > MAX_DELAY_CROSSINGS or truncated:
+            return _truncated(loop, n0, d0, tau, roots[:MAX_DELAY_CROSSINGS], w_stop, w_p, w_m, h_slow,
+                              poles_w, wgc, notes)
+        if roots.size or gain <= DELAY_TAIL_GAIN_MIN:
+            if notes is not None:
+                notes.append(f"dead time: phase crossovers listed up to {w_stop:.6g} rad/s; beyond it |L| < {gain:g}")
+            return roots, w_stop, gain
         gain, w_start = gain * 1e-2, w_stop
+
+
+def _truncated(loop, n0, d0, tau, listed, w_stop, w_p, w_m, h_slow, poles_w, wgc, notes):
+    """:func:`phase_crossovers_delayed` past MAX_DELAY_CROSSINGS: count the rest, list the two that matter."""
+    w_cut = float(listed[-1])
+    if w_cut < max(w_m, w_p):
+        raise AnalysisError(f"dead time: more than {MAX_DELAY_CROSSINGS} phase crossovers below the frequency "
+                            f"{max(w_m, w_p):.6g} rad/s from which |L| is proved to decrease; the gain margin "
+                            "cannot be chosen among them")
+    d_theta = arg_increment(n0, w_cut, w_stop)[0] - arg_increment(d0, w_cut, w_stop)[0] - tau * (w_stop - w_cut)
+    more = math.floor(-d_theta / (2 * math.pi))  # theta falls; a crossing each time it passes pi mod 2 pi
+    l_cut = float(np.abs(loop.freqresp(w_cut)))
+    extra = np.empty(0)
+    wgc = np.asarray(wgc if wgc is not None else [], dtype=float)
+    if l_cut > 1 and wgc.size and wgc.max() > w_cut:  # the last gain crossover: the crossings beside it hold the GMs
+        w_g = float(wgc.max())
+        a, b = max(w_cut, w_g - 4 * math.pi / tau - h_slow), min(w_stop, w_g + 4 * math.pi / tau + h_slow)
+        near = _grid_crossings(loop, np.linspace(a, b, int(math.ceil((b - a) / h_slow)) + 2), poles_w, n0, d0)
+        near = near[near > w_cut]
+        below, above = near[near < w_g], near[near > w_g]
+        extra = np.concatenate([below[-1:], above[:1]])
+    if notes is not None:
+        notes.append(f"dead time: phase crossovers listed up to {w_cut:.6g} rad/s (the first {listed.size}"
+                     + (f", and the {extra.size} beside the last gain crossover {float(wgc.max()):.6g} rad/s"
+                        if extra.size else "")
+                     + f"); {max(more - extra.size, 0):.6g} more up to {w_stop:.6g} rad/s are not listed: |L| "
+                     f"decreases from {w_m:.6g} rad/s on, so they have |L| < {l_cut:.6g} and hold no gain margin "
+                     "closer to 1 than the listed ones")
+    return np.unique(np.concatenate([listed, extra])), w_stop, l_cut
 
 
 def _limits_abs_one_plus_l(loop: FractionalTF) -> list[tuple[float, float]]:
@@ -372,13 +477,69 @@ def _sensitivity_peak_delayed(loop: FractionalTF, grid: np.ndarray) -> tuple[flo
 
     cands = _limits_abs_one_plus_l(loop)
     finite = np.isfinite(dist)
-    for i in range(1, len(grid) - 1):
-        if finite[i - 1:i + 2].all() and dist[i] <= dist[i - 1] and dist[i] <= dist[i + 1]:
-            a, b, w = grid[i - 1], grid[i + 1], grid[i]
-            if slope(a) < 0 < slope(b):
-                w = brentq(slope, a, b, xtol=1e-15, rtol=8.9e-16)
-            cands.append((float(np.abs(1.0 + loop.freqresp(w))), float(w)))
+    inner = np.arange(1, len(grid) - 1)
+    is_min = finite[:-2] & finite[1:-1] & finite[2:] & (dist[1:-1] <= dist[:-2]) & (dist[1:-1] <= dist[2:])
+    idx = inner[is_min]
+    if idx.size > 64:  # bounded work: a delay ripples |1 + L| into thousands of minima; refine the 64 deepest
+        idx = np.sort(idx[np.argsort(dist[idx])[:64]])
+    for i in idx:
+        a, b, w = grid[i - 1], grid[i + 1], grid[i]
+        if slope(a) < 0 < slope(b):
+            w = brentq(slope, a, b, xtol=1e-15, rtol=8.9e-16)
+        cands.append((float(np.abs(1.0 + loop.freqresp(w))), float(w)))
     return min(cands, default=(math.inf, None))
+
+
+def _sensitivity_peak_band(loop: FractionalTF, n0, d0, delay_s: float, wgc, wpc, notes: list[str]):
+    """Smallest ``|1 + L(jw)|`` with dead time, gridded only where it can be.
+
+    ``|1 + L| >= ||L| - 1|``: once a value ``b`` is found (at the phase crossovers, where
+    ``|1 + L| = 1 - |L|``, a grid of two delay periods each side of every gain crossover and a log grid),
+    no smaller one lies where ``|L| <= 1 - b`` or ``|L| >= 1 + b``. The band between is cut out exactly
+    by the roots of ``|N0| = (1 -+ b) |D0|`` (delay-free gain crossovers) and gridded at 32 points per
+    delay period, at most MAX_DELAY_GRID points (past that Ms is a lower bound, said in ``notes``),
+    then refined on ``d|1 + L|^2/dw = 0``.
+    """
+    tau = delay_s
+    period = 2 * math.pi / tau
+    extra = np.concatenate([wgc, wpc])
+    lo, hi = analysis_band(n0, d0, extra=extra[extra > 0])
+    pts = [log_grid(lo, hi, 200), extra[extra > 0]]
+    pts += [np.linspace(max(w - 2 * period, w * 1e-3), w + 2 * period, 257) for w in wgc]
+    grid = np.unique(np.concatenate(pts))
+    best = min([_sensitivity_peak_delayed(loop, grid)] + _limits_abs_one_plus_l(loop))
+    b = best[0]
+    if not 0 < b < 1:
+        return best
+    edges = [gain_crossovers(n0.scale(1.0 / c), d0) for c in (1.0 - b, 1.0 + b)]
+    e = np.unique(np.concatenate(edges))
+    if e.size == 0:
+        return best
+    le = np.log(e)
+    mids = np.exp(np.concatenate([[le[0] - math.log(1e3)], 0.5 * (le[:-1] + le[1:])]))
+    with np.errstate(over="ignore", invalid="ignore"):
+        lm = np.abs(loop.freqresp(mids))
+    starts = np.concatenate([[min(lo, e[0] * 1e-3)], e[:-1]])
+    band = [(a, z) for a, z, v in zip(starts, e, lm) if 1.0 - b < v < 1.0 + b]
+    dw = (math.pi / 16) / tau
+    need = sum((z - a) / dw for a, z in band)
+    parts, used = [], 0.0
+    for a, z in band:
+        n = min((z - a) / dw, MAX_DELAY_GRID - used)
+        if n <= 0:
+            break
+        z_used = a + n * dw
+        parts += [np.linspace(a, z_used, int(n) + 2), log_grid(a, z_used, 200)]
+        used += n
+    if parts:
+        best = min(best, _sensitivity_peak_delayed(loop, np.unique(np.concatenate(parts))))
+    if need > MAX_DELAY_GRID:
+        notes.append(f"dead time: Ms is a lower bound: the band where | |L| - 1 | < {b:.3g} needs {need:.3g} grid "
+                     f"points (limit {MAX_DELAY_GRID}); {used:.3g} of them, from its low end, were searched")
+    else:
+        notes.append(f"dead time: Ms from a grid resolving the delay's phase roll where | |L| - 1 | < {b:.3g} "
+                     f"(elsewhere |S| <= {1 / b:.6g} by |1 + L| >= | |L| - 1 |), refined on d|S|/dw = 0")
+    return best
 
 
 def margins(loop: FractionalTF, sensitivity: bool = True) -> Margins:
@@ -405,8 +566,7 @@ def _margins(loop: FractionalTF, sensitivity: bool) -> tuple[Margins, float | No
     tail = None
     if delay_s > 0:
         band_lo, _ = analysis_band(n0, d0, extra=wgc)
-        wpc, w_stop, tail = phase_crossovers_delayed(loop, n0, d0, delay_s, band_lo, poles_w)
-        notes.append(f"dead time: phase crossovers listed up to {w_stop:.6g} rad/s; beyond it |L| < {tail:g}")
+        wpc, w_stop, tail = phase_crossovers_delayed(loop, n0, d0, delay_s, band_lo, poles_w, wgc, notes)
         method = "exact crossovers; delay phase crossovers bracketed on a grid and refined"
     else:
         wpc = phase_crossovers_delay_free(n0, d0, notes)
@@ -438,13 +598,8 @@ def _margins(loop: FractionalTF, sensitivity: bool) -> tuple[Margins, float | No
     if not sensitivity:  # the caller needs no Ms (e.g. an optimizer without an Ms constraint)
         smin, wms = math.nan, None
     elif delay_s > 0:
-        extra = np.concatenate([wgc, wpc])
-        lo, hi = analysis_band(n0, d0, extra=extra[extra > 0])
-        w_hi = min(hi, _tail_frequency(n0, d0, 1e-3))
-        grid = np.unique(np.concatenate([
-            log_grid(lo, hi, 200), extra, np.linspace(lo, w_hi, int(min(w_hi * delay_s * 32, 100_000)) + 2)]))
-        smin, wms = min([_sensitivity_peak_delayed(loop, grid)] + _near_pole_minima(loop, poles_w))
-        notes.append("dead time: Ms from a grid resolving the delay's phase roll, refined on d|S|/dw = 0")
+        smin, wms = min([_sensitivity_peak_band(loop, n0, d0, delay_s, wgc, wpc, notes)]
+                        + _near_pole_minima(loop, poles_w))
     else:
         q = d0 + n0  # (1 + L identically 0: the old path says Ms = inf)
         q_axis = axis_roots(q) if not q.is_zero else np.empty(0)  # a closed-loop pole on the axis: |S| unbounded
