@@ -374,7 +374,7 @@ def _inv_l_at_zero(n0: QuasiPolynomial, d0: QuasiPolynomial) -> complex:
 MAX_DELAY_GRID = 400_000
 
 
-def _log_tail_start(d: QuasiPolynomial, n: QuasiPolynomial, gain: float, x0: float) -> float | None:
+def log_tail_start(d: QuasiPolynomial, n: QuasiPolynomial, gain: float, x0: float) -> float | None:
     """Smallest ``x = log w >= x0`` on a 0.5-step lattice from which the term bound gives
     ``sum |n_k| w^a_k < gain (|d_top| w^top - sum_rest |d_k| w^a_k)`` (so ``|N/D| < gain`` for good:
     the bound is monotone in w), worked in log w so no power overflows; None past w = 1e300.
@@ -410,7 +410,7 @@ def _delayed_arg_increment_grid(n: QuasiPolynomial, d: QuasiPolynomial) -> tuple
     else:
         raise AnalysisError("could not bound the characteristic function near s = 0")
     # high end: |L| < 1/2 from w_x on, so 1 + L cannot wind; arg D is tracked exactly
-    x_x = _log_tail_start(d, n.without_delay(), 0.5, math.log(max(w_lo * 2, 1.0)))
+    x_x = log_tail_start(d, n.without_delay(), 0.5, math.log(max(w_lo * 2, 1.0)))
     if x_x is None:
         raise AnalysisError("could not bound the loop gain at high frequency (is the loop strictly proper?)")
     w_x = math.exp(x_x)
