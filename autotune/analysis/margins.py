@@ -378,6 +378,11 @@ def phase_crossovers_delayed(loop: FractionalTF, n0, d0, delay_s: float, w_lo: f
         gain, w_start = gain * 1e-2, w_stop
 
 
+def _count_text(n: float) -> str:
+    """An exact count as an integer while a float holds it exactly, else 6 digits."""
+    return f"{n:.0f}" if n < 2.0**53 else f"about {n:.6g}"
+
+
 def _truncated(loop, n0, d0, tau, listed, w_stop, w_p, w_m, h_slow, poles_w, wgc, notes):
     """:func:`phase_crossovers_delayed` past MAX_DELAY_CROSSINGS: count the rest, list the two that matter."""
     w_cut = float(listed[-1])
@@ -401,7 +406,7 @@ def _truncated(loop, n0, d0, tau, listed, w_stop, w_p, w_m, h_slow, poles_w, wgc
         notes.append(f"dead time: phase crossovers listed up to {w_cut:.6g} rad/s (the first {listed.size}"
                      + (f", and the {extra.size} beside the last gain crossover {float(wgc.max()):.6g} rad/s"
                         if extra.size else "")
-                     + f"); {max(more - extra.size, 0):.6g} more up to {w_stop:.6g} rad/s are not listed: |L| "
+                     + f"); {_count_text(max(more - extra.size, 0))} more up to {w_stop:.12g} rad/s are not listed: |L| "
                      f"decreases from {w_m:.6g} rad/s on, so they have |L| < {l_cut:.6g} and hold no gain margin "
                      "closer to 1 than the listed ones")
     return np.unique(np.concatenate([listed, extra])), w_stop, l_cut
