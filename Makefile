@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench clean
+.PHONY: demo test test-long bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -17,6 +17,11 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m pytest -n 2 -q
+
+# The property tests and fuzzers at scale (>= 10,000 examples per property; may run an hour),
+# then results/benchmarks/properties.md from that run.
+test-long: $(STAMP)
+	MPLBACKEND=Agg HYPOTHESIS_PROFILE=long $(PY) -m tests.properties.report --profile long
 
 bench: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m benchmarks

@@ -20,8 +20,12 @@ def delay_of(L: FractionalTF) -> float:
     return L.split_delay()[2]
 
 
+class GridTooLarge(Exception):
+    """The reference grid would exceed its stated size: the example is not judged."""
+
+
 def grid(L: FractionalTF, w_lo: float = 1e-5, w_hi: float = 1e7, per_decade: int = 400,
-         max_linear: int = 400_000, tail_gain: float = 3e-3) -> np.ndarray:
+         max_linear: int = 2_000_000, tail_gain: float = 3e-3) -> np.ndarray:
     """A log grid, plus with dead time a linear one resolving its phase roll (pi/32 per step) up
     to where ``|L| < tail_gain`` for good on the log grid (margins lists a delayed loop's phase
     crossovers down to |L| = 1e-2 and says so in a note)."""
@@ -33,7 +37,7 @@ def grid(L: FractionalTF, w_lo: float = 1e-5, w_hi: float = 1e7, per_decade: int
         top = min(w_hi, w[min(big[-1] + 1, len(w) - 1)] if big.size else w_lo)
         n = int(top * tau / (math.pi / 32))
         if n > max_linear:
-            raise ValueError(f"the reference grid would need {n} points (limit {max_linear})")
+            raise GridTooLarge(f"the reference grid would need {n} points (limit {max_linear})")
         w = np.union1d(w[w <= top], np.linspace(w_lo, top, n + 2))
     return w
 
@@ -69,7 +73,9 @@ def crossings(L: FractionalTF, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     with np.errstate(all="ignore"):
         wgc = _bisect(lambda x: np.log(np.abs(_freq(L, x))), *brackets(np.log(np.abs(v))))
         wpc = _bisect(lambda x: np.imag(_freq(L, x)), *brackets(np.imag(v)))
-    wpc = wpc[np.real(_freq(L, wpc)) < 0]
+    lpc = _freq(L, wpc)
+    # Im L also changes sign through infinity at a pole on the axis (L does not exist there)
+    wpc = wpc[(np.real(lpc) < 0) & (np.abs(lpc) < 1e10)]
     return wgc, wpc
 
 

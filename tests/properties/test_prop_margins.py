@@ -16,15 +16,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import given, settings
+import pytest
+from hypothesis import Phase, example, given, settings
 
 from autotune.analysis.margins import margins
 from autotune.analysis.stability import closed_loop_stability
 from autotune.errors import AutotuneError
 from autotune.models import FractionalTF
-from tests.properties import n_examples, tally, tally_filtered
+from tests.properties import known_class, n_examples, tally, tally_excluded, tally_filtered
 from tests.properties import _reference as ref
-from tests.strategies import loop_cases
+from tests.strategies import LoopCase, loop_cases
 
 EPS = 1e-4  # relative step across a crossing for the RHP-count change
 ON_AXIS_TOL = 1e-8  # |1 + k L| at a reported crossing (|k L| = 1 there)
@@ -33,6 +34,10 @@ ON_AXIS_TOL = 1e-8  # |1 + k L| at a reported crossing (|k L| = 1 there)
 def _analyse(case, sensitivity=False):
     """(L, margins) or None when the analysis refuses with a typed error (counted as filtered)."""
     L = case.loop
+    why = known_class(case)
+    if why:
+        tally_excluded(why)
+        return None
     try:
         return L, margins(L, sensitivity=sensitivity)
     except AutotuneError:
@@ -131,7 +136,11 @@ def test_ms_is_the_peak_of_the_sensitivity(case):
     if got is None:
         return
     L, m = got
-    w = ref.grid(L)
+    try:
+        w = ref.grid(L)
+    except ref.GridTooLarge:
+        tally_filtered()
+        return
     peak, w_peak = ref.abs_s_max(L, w)
     assert peak <= m.ms * (1 + 1e-9), (case, m.ms, m.wms_rad_s, peak, w_peak)
     if m.wms_rad_s is not None and 0 < m.wms_rad_s < math.inf:
@@ -156,7 +165,11 @@ def test_a_dense_grid_finds_the_reported_crossings_and_no_others(case):
     if got is None:
         return
     L, m = got
-    w = ref.grid(L)
+    try:
+        w = ref.grid(L)
+    except ref.GridTooLarge:
+        tally_filtered()
+        return
     wgc, wpc = ref.crossings(L, w)
     lo, hi = w[0], w[-1]
     rep_gc = [x for x in m.gain_crossovers_rad_s if lo < x < hi]
@@ -173,3 +186,17 @@ def test_a_dense_grid_finds_the_reported_crossings_and_no_others(case):
         v = L.freqresp(x * np.array([1 - 1e-6, 1 + 1e-6]))
         assert np.sign(v[0].imag) == np.sign(v[1].imag), ("reported phase crossover not on the grid", case, x,
                                                           m.phase_crossovers_rad_s)
+
+
+@pytest.mark.xfail(strict=False, reason="issue 7 class 3: axis pole with a FO controller gives a false phase "
+                   "crossover at w ~ 1e-15 (GM ~ 1e-23)")
+@settings(phases=[Phase.explicit])
+@given(loop_cases())
+@example(LoopCase("unstable", num=((1.0, 0.0),), den=((1.0, 3.0), (1.0, 2.0), (1.0, 1.0), (1.0, 0.0)), delay_s=0.0,
+                  kp=1.0, ki=1.0, lam=1.5))
+def test_known_class3_axis_pole_with_fo_controller(case):
+    """1/((s+1)(s^2+1)) with 1 + 1/s^1.5: the minimal example of the excluded sub-class."""
+    L = case.loop
+    m = margins(L, sensitivity=False)
+    for k, w in zip(m.gm_abs_all, m.phase_crossovers_rad_s):
+        assert abs(1 + k * complex(L.freqresp(w))) <= ON_AXIS_TOL, (case, k, w)

@@ -1,0 +1,119 @@
+"""Every exact routine returns within a bounded time and memory on every generated input.
+
+``margins``, ``closed_loop_stability`` and ``stability_region`` run in a forked child under a
+time and an address-space limit (``tests/test_bad_input.run_limited``) on ordinary and hostile
+loops: near-coincident orders (lam = 1 +- 1e-6..1e-12, plant orders a and a + 1e-9), high degree
+(60-100), tiny and huge coefficients (scaled by 1e+-40..1e+-150). An answer or a typed autotune
+error is fine; a hang, a memory blow-up or any other exception is a failure.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from autotune.analysis.margins import margins
+from autotune.analysis.sbl import stability_region
+from autotune.analysis.stability import closed_loop_stability
+from autotune.errors import AutotuneError
+import pytest
+from hypothesis import Phase, example
+
+from tests.properties import n_examples, tally, tally_excluded
+from tests.strategies import LoopCase, loop_cases
+from tests.test_bad_input import run_limited
+
+CLASS1 = ("issue 7 class 1: near-coincident plant orders (a raw OverflowError from "
+          "analysis.frequency.break_frequencies in stability_region)")
+CLASS12 = "issue 7 classes 1/2: degree 60-100 plants run past 30 s (margins / stability / stability_region)"
+TIMEOUT_S = 30.0
+MEMORY_MB = 1500
+
+
+@st.composite
+def hostile_cases(draw):
+    base = draw(loop_cases(kinds=("rational", "rational_delay", "fo_commensurate", "fo_noncommensurate",
+                                  "unstable", "integrator")))
+    how = draw(st.sampled_from(["near_integer_lam", "near_coincident_plant", "high_degree", "scaled"]))
+    num, den, lam = base.num, base.den, base.lam
+    if how == "near_integer_lam":
+        lam = draw(st.sampled_from([1.0, 0.5, 1.5])) + draw(st.sampled_from([-1, 1])) * 10.0 ** -draw(st.integers(6, 12))
+    elif how == "near_coincident_plant":
+        top = max(a for _, a in den)
+        den = den + ((draw(st.floats(0.1, 2.0)), top - 10.0 ** -draw(st.integers(6, 12))),)
+    elif how == "high_degree":
+        n = draw(st.integers(60, 100))
+        tau = draw(st.floats(0.001, 0.1))
+        c = np.polynomial.polynomial.polypow([1.0, tau], n)  # (tau s + 1)^n, lowest power first
+        den = tuple((float(v), float(i)) for i, v in enumerate(c) if v != 0.0)
+        num = ((draw(st.floats(0.2, 3.0)), 0.0),)
+    else:
+        kn, kd = 10.0 ** draw(st.integers(-150, 150)), 10.0 ** draw(st.integers(-150, 150))
+        num = tuple((v * kn, a) for v, a in num)
+        den = tuple((v * kd, a) for v, a in den)
+    return how, LoopCase(base.kind, num, den, base.delay_s, base.kp, base.ki, lam)
+
+
+def _run_all(case):
+    def fn():
+        for f in (lambda: margins(case.loop), lambda: closed_loop_stability(case.loop),
+                  lambda: stability_region(case.plant, case.lam, (-case.kp, 3 * case.kp), (-case.ki, 3 * case.ki),
+                                           resolution=40)):
+            try:
+                f()
+            except AutotuneError:
+                pass
+    return fn
+
+
+@settings(max_examples=n_examples(200))
+@given(loop_cases())
+def test_exact_routines_are_bounded_on_ordinary_loops(case):
+    tally()
+    status, detail = run_limited(_run_all(case), TIMEOUT_S, MEMORY_MB)
+    assert status == "ok", (case, status, detail)
+
+
+@settings(max_examples=n_examples(200))
+@given(hostile_cases())
+def test_exact_routines_are_bounded_on_hostile_loops(hc):
+    tally()
+    how, case = hc
+    if how == "near_coincident_plant":
+        tally_excluded(CLASS1)
+        return
+    if how == "high_degree":
+        tally_excluded(CLASS12)
+        return
+    try:
+        case.plant
+        case.controller
+    except AutotuneError:
+        return  # the model refuses it with a typed error: bounded
+    status, detail = run_limited(_run_all(case), TIMEOUT_S, MEMORY_MB)
+    assert status == "ok", (how, case, status, detail)
+
+
+@pytest.mark.xfail(strict=False, reason=CLASS1)
+@settings(phases=[Phase.explicit])
+@given(hostile_cases())
+@example(("near_coincident_plant", LoopCase("rational", num=((1.0, 0.0),), den=((1.0, 1.0), (1.0, 0.0), (2.0, 0.999999)),
+                                             delay_s=0.0, kp=1.0, ki=1.0, lam=1.0)))
+def test_known_class1_near_coincident_plant_orders(hc):
+    """1/(s + 2 s^0.999999 + 1): stability_region raises OverflowError (34, 'Numerical result out of range')."""
+    status, detail = run_limited(_run_all(hc[1]), TIMEOUT_S, MEMORY_MB)
+    assert status == "ok", detail
+
+
+@pytest.mark.xfail(strict=False, reason=CLASS12)
+@settings(phases=[Phase.explicit])
+@given(hostile_cases())
+@example(("high_degree", LoopCase("rational", num=((1.0, 0.0),),
+                                  den=tuple((float(v), float(i)) for i, v in
+                                            enumerate(np.polynomial.polynomial.polypow([1.0, 0.01], 60))),
+                                  delay_s=0.0, kp=1.0, ki=1.0, lam=1.0)))
+def test_known_class12_high_degree(hc):
+    """1/(0.01 s + 1)^60 with 1 + 1/s (the issue's example): all three routines within 30 s and 1.5 GB."""
+    status, detail = run_limited(_run_all(hc[1]), TIMEOUT_S, MEMORY_MB)
+    assert status == "ok", detail

@@ -1,0 +1,190 @@
+"""Independent paths agree: lam = 1 FO-PI against integer-order tools, python-control's margins,
+and the stepping simulation converging to the reference at its stated order.
+
+- lam = 1: ``FOPID(kp, ki, 1.0)`` analysed by autotune's general (fractional) machinery equals the
+  integer PI analysed by integer-only tools: stability by np.roots, ISE by the Lyapunov equation
+  of E(s) = D/Q, the step response by ``control.forced_response``.
+- margins of integer-order loops equal ``control.stability_margins`` (every crossing) on
+  well-conditioned loops (crossings apart by 1e-6 relative, no pole on the axis but at 0).
+- stepping at h and h/2 against the reference: observed order >= stated - 0.15, the stated order
+  being 2 (integer lam) or min(2, 1 + lam) (``autotune.analysis.stepping``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import control
+import numpy as np
+from hypothesis import given, settings
+from scipy.linalg import solve_continuous_lyapunov
+
+from autotune.analysis.margins import margins
+from autotune.analysis.metrics import ise_parseval
+from autotune.analysis.poles import closed_loop_poles
+from autotune.analysis.simulate import simulate
+from autotune.analysis.stability import closed_loop_stability
+from autotune.analysis.timeresp import reference_response
+from autotune.errors import AutotuneError, ModelError
+from autotune.models import FOPID
+import pytest
+from hypothesis import Phase, example
+
+from tests.properties import known_class, n_examples, tally, tally_excluded, tally_filtered
+from tests.properties import _reference as ref
+from tests.strategies import LoopCase, loop_cases
+
+INTEGER = ("rational", "high_degree", "unstable", "integrator")
+
+
+def _pi(case) -> LoopCase:
+    return LoopCase(case.kind, case.num, case.den, case.delay_s, case.kp, case.ki, 1.0)
+
+
+def _dense(qp):
+    deg = int(round(qp.degree))
+    c = np.zeros(deg + 1)
+    for t in qp.terms:
+        c[deg - int(round(t.order))] += t.coef
+    return c
+
+
+def _control_tf(case):
+    p = case.plant
+    return control.tf([case.kp, case.ki], [1, 0]) * control.tf(_dense(p.num), _dense(p.den))
+
+
+@settings(max_examples=n_examples(200))
+@given(loop_cases(kinds=INTEGER))
+def test_lam_one_fopi_equals_the_integer_pi(case):
+    tally()
+    case = _pi(case)
+    L = case.loop
+    rhp, marginality = ref.roots_count(ref.char_poly_integer(L))
+    if marginality < 1e-6:
+        tally_filtered()
+        return
+    try:
+        v = closed_loop_stability(L)
+    except AutotuneError:
+        tally_filtered()
+        return
+    assert v.rhp_poles == rhp and v.stable == (rhp == 0), (case, v, rhp)
+    if not v.stable or case.kind == "high_degree":
+        return
+    why = known_class(case, "reference")
+    if why:
+        tally_excluded(why)
+        return
+    # ISE of e = 1/(s (1 + L)) = D/Q (Q = s D_g + (kp s + ki) N_g) by the Lyapunov equation
+    p = case.plant
+    dg, ng = _dense(p.den), _dense(p.num)
+    q = np.polyadd(np.polymul(dg, [1.0, 0.0]), np.polymul(ng, [case.kp, case.ki]))
+    e_ss = control.tf2ss(control.tf(np.polymul(dg, [1.0]), q))
+    x = solve_continuous_lyapunov(e_ss.A, -e_ss.B @ e_ss.B.T)
+    ise_lyap = float((e_ss.C @ x @ e_ss.C.T)[0, 0]) + 0.0
+    ise = ise_parseval(p, case.controller)
+    assert abs(ise - ise_lyap) <= 1e-7 * abs(ise_lyap), (case, ise, ise_lyap)
+    # the step response against python-control
+    r = reference_response(p, case.controller, "setpoint", 5.0, 1e-2, signals=("y",))
+    sys = control.feedback(_control_tf(case))
+    y = control.forced_response(sys, r.t_s, np.ones_like(r.t_s)).outputs
+    scale = max(1.0, float(np.max(np.abs(y))))
+    assert np.max(np.abs(r.y - y)) <= 1e-7 * scale, (case, float(np.max(np.abs(r.y - y))))
+
+
+def _close(a, b, rel=1e-7):
+    if math.isinf(a) or math.isinf(b):
+        return a == b
+    return abs(a - b) <= rel * max(abs(a), abs(b), 1e-300)
+
+
+def _apart(ws, rel=1e-6):
+    ws = np.sort(np.asarray(ws, dtype=float))
+    return ws.size < 2 or bool(np.all(np.diff(ws) > rel * ws[1:]))
+
+
+@settings(max_examples=n_examples(200))
+@given(loop_cases(kinds=("rational", "unstable", "integrator")))
+def test_integer_margins_equal_python_control(case):
+    tally()
+    case = _pi(case)
+    L = case.loop
+    sys = _control_tf(case)
+    gm_all, pm_all, sm_all, w180, wc, wstab = control.stability_margins(sys, returnall=True)
+    try:
+        m = margins(L)
+    except AutotuneError:
+        tally_filtered()
+        return
+    w180 = np.sort(np.asarray(w180, dtype=float))
+    wc = np.sort(np.asarray(wc, dtype=float))
+    dc = L.dc_gain()
+    ill = (math.isfinite(dc) and abs(1 + dc) < 1e-9) or L.num.degree == L.den.degree == 0 \
+        or any(abs(abs(p) - 180) < 1e-9 for p in m.pm_deg_all)  # a pole at 0, L constant, PM = +-180
+    if ill or not (_apart(w180) and _apart(wc) and _apart(m.phase_crossovers_rad_s) and _apart(m.gain_crossovers_rad_s)):
+        tally_filtered()
+        return
+    assert len(m.gain_crossovers_rad_s) == len(wc), (case, m.gain_crossovers_rad_s, wc)
+    for a, b in zip(m.gain_crossovers_rad_s, wc):
+        assert _close(a, b), (case, a, b)
+    assert len(m.phase_crossovers_rad_s) == len(w180), (case, m.phase_crossovers_rad_s, w180)
+    for a, b in zip(m.phase_crossovers_rad_s, w180):
+        assert _close(a, b), (case, a, b)
+    gm, pm, sm, wpc, wgc, wms = control.stability_margins(sys)
+    assert _close(m.gm_abs, float(gm)), (case, m.gm_abs, gm)
+    assert _close(m.pm_deg, float(pm)), (case, m.pm_deg, pm)
+
+
+@settings(max_examples=n_examples(200))
+@given(loop_cases(kinds=("rational", "fo_commensurate", "fo_noncommensurate", "integrator")))
+def test_stepping_converges_to_the_reference_at_its_stated_order(case):
+    tally()
+    L = case.loop
+    try:
+        if not closed_loop_stability(L).stable:
+            tally_filtered()
+            return
+        poles = closed_loop_poles(L.den + L.num)
+    except AutotuneError:
+        tally_filtered()
+        return
+    h = 1e-2
+    fastest = float(np.max(np.abs(poles.s))) if poles.s.size else 0.0
+    slowest = float(np.min(np.abs(poles.s.real))) if poles.s.size else 1.0
+    if fastest * h > 0.5 or slowest < 0.05:  # outside the asymptotic regime of h, or not settled in 10 s
+        tally_filtered()
+        return
+    why = known_class(case, "reference")
+    if why:
+        tally_excluded(why)
+        return
+    g, c = case.plant, FOPID(case.kp, case.ki, case.lam)
+    try:
+        r = reference_response(g, c, "setpoint", 10.0, h / 4, signals=("y",))
+        errs = []
+        for k in (1, 2, 4):
+            s = simulate(g, c, "setpoint", 10.0, h / k, "stepping")
+            errs.append(float(np.max(np.abs(s.y - r.y[:: 4 // k]))))
+    except ModelError:  # the step is refused as too coarse for the loop's fastest mode (documented)
+        tally_filtered()
+        return
+    if errs[-1] < 1e-8:  # at the reference's accuracy: no order to observe
+        tally_filtered()
+        return
+    stated = 2.0 if c.lam == 1.0 else min(2.0, 1.0 + c.lam)
+    order = math.log2(errs[1] / errs[2])
+    assert order >= stated - 0.15, (case, errs, order, stated)
+
+
+@pytest.mark.xfail(strict=False, reason="new defect (reported to the lead): reference_response with G(0) = 0: the "
+                   "loop cancels s but the signal numerators do not, y is off by the final value")
+@settings(phases=[Phase.explicit])
+@given(loop_cases())
+@example(LoopCase("rational", num=((1.0, 1.0),), den=((1.0, 2.0), (1.0, 1.0), (1.0, 0.0)), delay_s=0.0, kp=1.0,
+                  ki=1.0, lam=1.0))
+def test_known_zero_at_origin_reference_response(case):
+    """G = s/(s^2 + s + 1), PI 1 + 1/s: y -> 1/2; python-control and stepping agree, the reference gives ~0."""
+    r = reference_response(case.plant, case.controller, "setpoint", 10.0, 1e-2, signals=("y",))
+    y = control.forced_response(control.feedback(_control_tf(case)), r.t_s, np.ones_like(r.t_s)).outputs
+    assert np.max(np.abs(r.y - y)) <= 1e-7

@@ -1,0 +1,113 @@
+"""Stability boundary locus: boundary points are marginally stable, cell interiors keep their label.
+
+- Every sampled point (Kp(w), Ki(w)) of the complex-root boundary makes ``1 + C(jw) G(jw) = 0``
+  at its own w (relative to the size of the terms), and ``closed_loop_stability`` does not call
+  the loop there stable (a pole on the axis, or too close to marginal to decide).
+- Pixels deep inside a cell (>= 3 pixels from every drawn boundary) of ``stability_region`` have
+  the cell's closed-loop RHP count, so interior points of stable cells are stable.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy import ndimage
+
+from autotune.analysis.sbl import boundary_curves, stability_region
+from autotune.analysis.stability import closed_loop_stability
+from autotune.errors import AnalysisError, AutotuneError, ModelError
+from autotune.models import FOPID, loop
+import pytest
+from hypothesis import Phase, example
+
+from tests.properties import known_class, n_examples, tally, tally_excluded, tally_filtered
+from tests.strategies import LoopCase, loop_cases
+
+KINDS = ("rational", "rational_delay", "fo_commensurate", "fo_noncommensurate", "unstable", "integrator")
+
+
+@settings(max_examples=n_examples(200))
+@given(loop_cases(kinds=KINDS), st.data())
+def test_boundary_points_are_marginally_stable(case, data):
+    tally()
+    why = known_class(case, "sbl")
+    if why:
+        tally_excluded(why)
+        return
+    plant, lam = case.plant, case.lam
+    try:
+        curves = boundary_curves(plant, lam)
+    except AutotuneError:
+        tally_filtered()
+        return
+    cr = [c for c in curves if c.kind == "complex-root"][0]
+    if cr.kp.size == 0:
+        tally_filtered()
+        return
+    idx = data.draw(st.lists(st.integers(0, cr.kp.size - 1), min_size=1, max_size=4, unique=True))
+    for i in idx:
+        kp, ki, w = float(cr.kp[i]), float(cr.ki[i]), float(cr.w_rad_s[i])
+        g = complex(plant.freqresp(w))
+        jl = (1j * w) ** lam
+        size = 1.0 + abs(kp * g) + abs(ki * g / jl)
+        assert abs(1 + (kp + ki / jl) * g) <= 1e-9 * size, (case, kp, ki, w)
+        if not (abs(kp) < 1e8 and abs(ki) < 1e8):
+            continue
+        try:
+            v = closed_loop_stability(loop(FOPID(kp, ki, lam), plant))
+        except (AnalysisError, ModelError):
+            continue  # "too close to marginal to decide" or "1 + L is identically zero": honest on the boundary
+        assert not v.stable, ("a boundary point is called stable", case, kp, ki, w, v)
+
+
+@settings(max_examples=n_examples(200))
+@given(loop_cases(kinds=KINDS), st.data())
+def test_interior_points_of_cells_have_the_cells_label(case, data):
+    tally()
+    why = known_class(case, "sbl")
+    if why:
+        tally_excluded(why)
+        return
+    plant, lam = case.plant, case.lam
+    kp0, ki0 = case.kp, case.ki
+    n = 60
+    try:
+        region = stability_region(plant, lam, (-kp0, 3 * kp0), (-ki0, 3 * ki0), resolution=n)
+    except AutotuneError:
+        tally_filtered()
+        return
+    depth = ndimage.distance_transform_edt(np.pad(region.labels >= 0, 1))[1:-1, 1:-1]
+    deep = np.argwhere(depth >= 3)
+    if deep.size == 0:
+        tally_filtered()
+        return
+    kp_axis = np.linspace(*region.kp_range, n)
+    ki_axis = np.linspace(*region.ki_range, n)
+    picks = data.draw(st.lists(st.integers(0, len(deep) - 1), min_size=1, max_size=4, unique=True))
+    for p in picks:
+        r, c = deep[p]
+        cell = region.cells[region.labels[r, c]]
+        kp, ki = float(kp_axis[c]), float(ki_axis[r])
+        try:
+            v = closed_loop_stability(loop(FOPID(kp, ki, lam), plant))
+        except AutotuneError:
+            tally_filtered()
+            continue
+        assert v.rhp_poles == cell.rhp_poles, (case, (kp, ki), cell, v)
+        if cell.inside:
+            assert v.stable, ("an interior point of a stable cell is unstable", case, (kp, ki), cell, v)
+
+
+@pytest.mark.xfail(strict=False, reason="new defect (reported to the lead): with G(0) = 0 the real-root boundary "
+                   "(here Ki = -0.5) is not drawn, so one cell holds stable and unstable points")
+@settings(phases=[Phase.explicit])
+@given(loop_cases(), st.data())
+@example(LoopCase("rational", num=((1.0, 1.0),), den=((1.0, 2.0), (1.0, 1.0), (0.5, 0.0)), delay_s=0.0, kp=1.0,
+                  ki=1.0, lam=1.0), st.data())
+def test_known_zero_at_origin_sbl(case, data):
+    """G = s/(s^2 + s + 0.5), PI: stable iff Kp > -1 and Ki > -0.5; the region over [-1, 3]^2 has one cell."""
+    region = stability_region(case.plant, 1.0, (-1.0, 3.0), (-1.0, 3.0), resolution=60)
+    v = closed_loop_stability(loop(FOPID(1.0, -0.9, 1.0), case.plant))
+    cell = region.cells[region.labels[2, 30]]  # Ki ~ -0.86
+    assert v.rhp_poles == cell.rhp_poles, (cell, v)

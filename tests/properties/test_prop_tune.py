@@ -1,0 +1,184 @@
+"""Every design ``tune`` reports feasible passes an independent check, on random plants and specs.
+
+A cheap local solver (COBYLA, a small evaluation budget) on random plants (rational with and
+without dead time, FO commensurate and not, open-loop unstable, with an integrator) and random
+specifications (GM both ways, PM, Ms, peak |u|, overshoot; ISE objective). When the certificate
+says feasible, the design is checked by other code paths:
+
+- stability: np.roots (integer, delay-free), Matignon (commensurate FO), Pade poles (dead time),
+  else the argument principle alone (non-commensurate FO: no second reference);
+- GM (both ways), PM and Ms from a dense grid with bracketing (``_reference``);
+- peak |u| and overshoot from the reference response at 1 ms and the stepping simulation at 1 ms
+  (tolerances: the reference's 1e-6 relative, the stepping's second-order error 1e-4 relative);
+- ISE: the objective against an independent Parseval quadrature (scipy quad on log w) and
+  against the time integral of e^2 (a lower bound over the horizon).
+
+Tuning costs ~2-8 s an example here: the ci profile runs 20 examples (stated in the report), the
+long profile 300.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.integrate import quad
+
+from autotune.analysis.metrics import peak_abs
+from autotune.analysis.simulate import simulate
+from autotune.analysis.stability import characteristic, closed_loop_stability, matignon
+from autotune.analysis.timeresp import reference_response
+from autotune.errors import AutotuneError
+from autotune.io.problem_file import load_problem_dict
+from autotune.models import loop
+from autotune.solvers import Options
+from autotune.tune import tune
+from tests.properties import n_examples, tally, tally_filtered
+from tests.properties import _reference as ref
+from tests.strategies import loop_cases
+
+KINDS = ("rational", "rational_delay", "fo_commensurate", "fo_noncommensurate", "unstable", "integrator")
+
+
+@st.composite
+def specs(draw):
+    cons = []
+    if draw(st.booleans()):
+        cons.append(("gm_db", ">=", draw(st.floats(0.5, 10.0))))
+    if draw(st.booleans()):
+        cons.append(("pm_deg", ">=", draw(st.floats(5.0, 70.0))))
+    if draw(st.booleans()):
+        cons.append(("ms", "<=", draw(st.floats(1.2, 3.0))))
+    if draw(st.booleans()):
+        cons.append(("u_peak_setpoint", "<=", draw(st.floats(1.0, 30.0))))
+    if draw(st.booleans()):
+        cons.append(("overshoot_pct", "<=", draw(st.floats(2.0, 60.0))))
+    family = draw(st.sampled_from(["fopi", "pi"]))
+    return family, tuple(cons)
+
+
+def _problem(case, family, cons):
+    return load_problem_dict({
+        "schema": "autotune.problem/1", "name": "prop",
+        "plant": {"num": [list(t) for t in case.num], "den": [list(t) for t in case.den], "delay_s": case.delay_s},
+        "controller": {"family": family, "kp": [0.0, 20.0], "ki": [0.0, 20.0],
+                       **({"lam": [0.3, 1.7]} if family == "fopi" else {})},
+        "objective": {"metric": "ise_setpoint"},
+        "constraints": [{"metric": m, "op": op, "bound": b} for m, op, b in cons],
+    })
+
+
+def _stable_by_reference(L, case) -> bool | None:
+    tau = case.delay_s
+    integer = all(float(t.order).is_integer() for t in L.num.terms + L.den.terms)
+    if tau > 0:
+        if not integer:
+            return None
+        r1, m1 = ref.pade_rhp(L, 10)
+        r2, m2 = ref.pade_rhp(L, 14)
+        return (r2 == 0) if (r1 == r2 and min(m1, m2) >= 1e-2) else None
+    if integer:
+        rhp, marg = ref.roots_count(ref.char_poly_integer(L))
+        return (rhp == 0) if marg >= 1e-6 else None
+    try:
+        return matignon(characteristic(L)).stable
+    except AutotuneError:
+        return None
+
+
+def _grid_margins(L):
+    w = ref.grid(L)
+    wgc, wpc = ref.crossings(L, w)
+    lw = L.freqresp(wpc) if wpc.size else np.empty(0, complex)
+    gm = 1.0 / np.abs(lw)
+    if L.dc_gain() < 0 and math.isfinite(L.dc_gain()):
+        gm = np.append(gm, 1.0 / abs(L.dc_gain()))
+    up, down = gm[gm > 1], gm[gm < 1]
+    gm_both = min(20 * math.log10(up.min()) if up.size else math.inf,
+                  -20 * math.log10(down.max()) if down.size else math.inf)
+    pm_all = np.remainder(np.angle(L.freqresp(wgc), deg=True), 360.0) - 180.0 if wgc.size else np.empty(0)
+    pm = float(pm_all[np.argmin(np.abs(pm_all))]) if pm_all.size else math.inf
+    ms, _ = ref.abs_s_max(L, w)
+    return gm_both, pm, ms
+
+
+def _ise_quad(L) -> float:
+    """(1/pi) int_0^inf |E(jw)|^2 dw, E = 1/(s (1 + L)), by quad on x = log w in unit pieces."""
+    def f(x):
+        w = math.exp(x)
+        e = 1.0 / (1j * w * (1.0 + complex(L.freqresp(w))))
+        return abs(e) ** 2 * w
+
+    total = 0.0
+    for a in np.arange(-40.0, 40.0, 1.0):
+        total += quad(f, a, a + 1.0, epsabs=0.0, epsrel=1e-12, limit=200)[0]
+    return total / math.pi
+
+
+@settings(max_examples=n_examples(20, long=300, dev=5))
+@given(loop_cases(kinds=KINDS), specs())
+def test_every_feasible_design_passes_an_independent_check(case, spec):
+    tally()
+    family, cons = spec
+    p = _problem(case, family, cons)
+    try:
+        r = tune(p, "nlopt:LN_COBYLA", options=Options(max_evals=40, max_time_s=20))
+    except AutotuneError:
+        tally_filtered()
+        return
+    if not r.feasible:
+        return
+    c = r.controller
+    L = loop(c, p.plant)
+    assert closed_loop_stability(L).stable
+    s = _stable_by_reference(L, case)
+    assert s in (True, None), ("certified feasible but unstable by the reference", case, spec, c)
+    try:
+        gm, pm, ms = _grid_margins(L)
+    except ref.GridTooLarge:
+        tally_filtered()
+        gm = pm = ms = None
+    tol = 1e-6
+    horizon = p.horizon_s
+    resp_ref = resp_step = None
+    for metric, op, bound in cons:
+        if metric == "gm_db" and gm is not None:
+            assert gm >= bound - tol * max(1, abs(bound)), (case, spec, c, "gm", gm)
+        elif metric == "pm_deg" and pm is not None:
+            assert pm >= bound - tol * max(1, abs(bound)), (case, spec, c, "pm", pm)
+        elif metric == "ms" and ms is not None:
+            assert ms <= bound * (1 + tol), (case, spec, c, "ms", ms)
+        elif metric in ("u_peak_setpoint", "overshoot_pct"):
+            if resp_ref is None:
+                resp_step = simulate(p.plant, c, "setpoint", horizon, 1e-3, "stepping")
+                try:
+                    resp_ref = reference_response(p.plant, c, "setpoint", horizon, 1e-3)
+                except AutotuneError:
+                    resp_ref = False
+            for resp, rtol in ((resp_ref, 1e-6), (resp_step, 1e-4)):
+                if not resp:
+                    continue
+                if metric == "u_peak_setpoint":
+                    got = peak_abs(resp.u)
+                    assert got <= bound * (1 + rtol), (case, spec, c, resp.method, "u_peak", got)
+                else:
+                    got = max(0.0, 100.0 * (float(np.max(resp.y)) - 1.0))
+                    assert got <= bound + 100 * rtol * max(1.0, float(np.max(np.abs(resp.y)))), (
+                        case, spec, c, resp.method, "overshoot", got)
+    # the objective: ISE by an independent Parseval quadrature, and the time integral below it
+    ise = _ise_quad(L)
+    assert abs(r.objective - ise) <= 1e-6 * ise, (case, spec, c, r.objective, ise)
+    if case.delay_s == 0:
+        try:
+            e = reference_response(p.plant, c, "setpoint", horizon, 1e-3, signals=("e",)).e
+        except AutotuneError:
+            tally_filtered()
+            return
+        # trapezoid at h and 2h, Richardson-extrapolated (a fast loop's e^2 is convex: the trapezoid overestimates)
+        i_h = float(np.sum(0.5 * (e[1:] ** 2 + e[:-1] ** 2)) * 1e-3)
+        e2 = e[::2]
+        i_2h = float(np.sum(0.5 * (e2[1:] ** 2 + e2[:-1] ** 2)) * 2e-3)
+        ise_t = (4 * i_h - i_2h) / 3
+        assert ise_t <= ise * (1 + 1e-5), (case, spec, c, "time ISE over the horizon above Parseval", ise_t, ise)
