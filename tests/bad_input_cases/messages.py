@@ -1,7 +1,7 @@
 """Issue 7, class 7 (messages): the CLI contract, typed option values, bounded parsing, honest metrics.
 
 Every case failed on the code before the fix (commit 3f262ee, checked by running this module
-against an export of that tree: 50 of 53 failed) unless its comment says "passed before"; the
+against an export of that tree: 60 of 63 failed) unless its comment says "passed before"; the
 old behaviour is noted next to each group or case. Right answers are closed forms:
 ``G = k/(s+1)`` with ``C = 1 + 1/s`` gives ``L = k/s``: gain crossover at ``w = k`` with PM 90 deg,
 setpoint error ``E = 1/(s+k)`` (ISE ``1/(2k)``) and load error ``-k/((s+1)(s+k))``
