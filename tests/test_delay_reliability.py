@@ -21,7 +21,8 @@ from scipy.optimize import brentq
 from scipy.special import lambertw
 
 from autotune.analysis import stability as st
-from autotune.analysis.margins import MAX_DELAY_CROSSINGS, margins
+from autotune.analysis.delay_margins import MAX_DELAY_CROSSINGS
+from autotune.analysis.margins import margins
 from autotune.analysis.stability import closed_loop_stability
 from autotune.errors import AnalysisError
 from autotune.models import FractionalTF, QuasiPolynomial, fopi, loop, pi

@@ -4,9 +4,11 @@ Gain crossovers solve ``|N0(jw)|^2 - |D0(jw)|^2 = 0`` and (delay-free) phase
 crossovers solve ``Im(N0(jw) conj D0(jw)) = 0`` with ``Re L < 0``; both are
 generalized polynomials in w whose positive roots are all isolated and refined
 to machine precision (:mod:`autotune.analysis.expsum`), over the whole axis,
-not a plotting band. With dead time, phase crossovers are bracketed on a grid
-that resolves the delay's phase roll and refined with Brent's method; they are
-listed up to the frequency beyond which ``|L| < 1e-4`` for good (said in ``notes``).
+not a plotting band. With dead time, phase crossovers are listed with bounded work and a
+proof that none is missed (:mod:`autotune.analysis.delay_margins`: at most 10^4, the rest counted
+and the two that hold the gain margins listed), up to the frequency beyond which ``|L| < 1e-2``
+for good (said in ``notes``); Ms is gridded only where ``| |L| - 1 |`` is below the best
+``|1 + L|`` found (elsewhere ``|1 + L| >= | |L| - 1 |`` cannot be smaller).
 
 Open-loop poles on the imaginary axis (a factor ``s^2 + w0^2`` of D0): L does not exist
 at ``w0`` (``|L| -> inf``); the phase-crossover equation vanishes there and the phase
@@ -29,23 +31,10 @@ from autotune.analysis.expsum import LOG_W_MAX, merge, positive_log_roots
 from autotune.analysis.frequency import analysis_band, cross_parts, log_grid, ratio_stationary_points
 from autotune.analysis.frequency import cell_note, needs_cells
 from autotune.analysis.local_taylor import cell_phase_crossovers, gain_crossings_log, integer_coefs
-from autotune.analysis.stability import AXIS_TOL, arg_increment, axis_roots, closed_loop_stability, format_w
-from autotune.analysis.stability import log_tail_start, relative_abs_at_log
-from autotune.errors import AnalysisError
+from autotune.analysis.delay_margins import MAX_DELAY_GRID, _off_axis_singularities, phase_crossovers_delayed
+from autotune.analysis.stability import AXIS_TOL, axis_roots, closed_loop_stability, format_w, relative_abs_at_log
 from autotune.models.fractional_tf import FractionalTF
 from autotune.models.quasipolynomial import QuasiPolynomial
-
-#: Delay loops: phase crossovers are listed while |L| may still exceed this (GM < 40 dB);
-#: if none is found above it, the search goes on down to DELAY_TAIL_GAIN_MIN.
-DELAY_TAIL_GAIN = 1e-2
-DELAY_TAIL_GAIN_MIN = 1e-8
-#: Delay loops: at most this many phase crossovers are listed (the rest are counted, and the two
-#: beside the last gain crossover, which hold the gain margins, are listed too).
-MAX_DELAY_CROSSINGS = 10_000
-#: Grid points resolving the delay's phase roll (below the slow-phase frequency, and in the band
-#: of |L| near 1 for Ms); a larger need is an AnalysisError (crossovers) or a stated bound (Ms).
-MAX_DELAY_GRID = 400_000
-
 
 @dataclass(frozen=True)
 class Margins:
@@ -159,16 +148,6 @@ def axis_singularities(n0: QuasiPolynomial, d0: QuasiPolynomial, notes: list[str
     return poles, zeros
 
 
-def _off_axis_singularities(x: np.ndarray, n0: QuasiPolynomial, d0: QuasiPolynomial) -> np.ndarray:
-    """Mask of the log-frequencies ``x`` where neither N0 nor D0 vanishes on the axis (relative AXIS_TOL)."""
-    if x.size == 0:
-        return np.ones(0, bool)
-    ok = relative_abs_at_log(d0, x) > AXIS_TOL
-    if not n0.is_zero:
-        ok &= relative_abs_at_log(n0, x) > AXIS_TOL
-    return ok
-
-
 def divide_axis_factor(q: QuasiPolynomial, w0: float, tol: float = AXIS_TOL) -> QuasiPolynomial | None:
     """``Q / (s^2 + w0^2)`` when Q has that factor (to ``tol``, relative), else None.
 
@@ -255,161 +234,6 @@ def phase_crossovers_delay_free(n0: QuasiPolynomial, d0: QuasiPolynomial, notes:
         re = re * np.sign(2 * math.log(w) - 2 * x)
     neg = x[re <= 0]
     return _representable(neg, "phase crossover(s)", notes if notes is not None else [])
-
-
-def _tail_frequency(n0: QuasiPolynomial, d0: QuasiPolynomial, gain: float) -> float:
-    """A frequency beyond which ``|N0/D0| < gain`` for good (strictly proper loops), found in log w."""
-    x = log_tail_start(d0, n0, gain, 0.0)
-    if x is None:
-        raise AnalysisError(f"dead time: |L| stays above {gain:g} up to 1e300 rad/s (the loop gain decays too "
-                            "slowly for its phase crossovers to be listed)")
-    return math.exp(x)
-
-
-def _log_deviation(q: QuasiPolynomial, x: np.ndarray) -> np.ndarray:
-    """``delta(x)`` with ``|d log Q(j e^x)/dx - deg Q| <= delta`` (inf where the top term does not dominate).
-
-    ``Q = c z^a (1 + e)``, ``x Q'/Q = (a + f)/(1 + e)`` with ``|e| <= E``, ``|f| <= F`` from the
-    other terms, so the deviation is at most ``(F + a E)/(1 - E)``; E and F decrease with x, so
-    a bound met at x holds beyond it. It bounds both ``d log|Q|/dx`` and ``d arg Q/dx``.
-    """
-    top = q.terms[0]
-    if len(q.terms) == 1:
-        return np.zeros(np.shape(x))
-    c = np.array([abs(t.coef) for t in q.terms[1:]]) / abs(top.coef)
-    a = np.array([t.order for t in q.terms[1:]])
-    r = c[:, None] * np.exp((a[:, None] - top.order) * np.asarray(x)[None, :])
-    e, f = r.sum(axis=0), (a[:, None] * r).sum(axis=0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(e < 1.0, (f + top.order * e) / (1.0 - e), np.inf)
-
-
-def _slow_frequencies(n0: QuasiPolynomial, d0: QuasiPolynomial, delay_s: float, w_lo: float) -> tuple[float, float]:
-    """``(w_p, w_m)``: from ``w_p`` on ``|d arg(N0/D0)/dw| <= tau/2`` (so the phase of L falls at a rate
-    in ``[tau/2, 3 tau/2]``), from ``w_m`` on ``|N0/D0|`` strictly decreases (inf if not proved below 1e300)."""
-    xs = np.arange(min(math.log(w_lo), 0.0) - 1.0, LOG_W_MAX, 0.05)
-    dev = _log_deviation(n0, xs) + _log_deviation(d0, xs)
-    ok_p = dev <= 0.5 * delay_s * np.exp(xs)
-    ok_m = dev < d0.degree - n0.degree
-    w_p = math.exp(xs[int(np.argmax(ok_p))]) if ok_p.any() else math.inf
-    w_m = math.exp(xs[int(np.argmax(ok_m))]) if ok_m.any() else math.inf
-    return w_p, w_m
-
-
-def _grid_crossings(loop: FractionalTF, grid: np.ndarray, poles_w: np.ndarray, n0, d0) -> np.ndarray:
-    """Zeros of ``Im L`` with ``Re L <= 0`` at the sign changes of ``Im L`` on ``grid``, by vectorised
-    bisection to the last bit (64 halvings); cells across an axis pole of L are skipped."""
-    with np.errstate(over="ignore", invalid="ignore"):
-        im = np.imag(loop.freqresp(grid))
-    across = np.zeros(grid.size - 1, bool)
-    for wp in poles_w:
-        across |= (grid[:-1] < wp) & (grid[1:] > wp)
-    i = np.nonzero((np.signbit(im[:-1]) != np.signbit(im[1:])) & ~across & np.isfinite(im[:-1]) & np.isfinite(im[1:]))[0]
-    a, b, sa = grid[i], grid[i + 1], np.signbit(im[i])
-    for _ in range(64):
-        m = 0.5 * (a + b)
-        with np.errstate(over="ignore", invalid="ignore"):
-            left = np.signbit(np.imag(loop.freqresp(m))) == sa
-        a, b = np.where(left, m, a), np.where(left, b, m)
-    w = 0.5 * (a + b)
-    if w.size == 0:
-        return w
-    with np.errstate(over="ignore", invalid="ignore"):
-        keep = np.real(loop.freqresp(w)) <= 0
-    keep &= _off_axis_singularities(np.log(w), n0, d0)
-    return w[keep]
-
-
-def phase_crossovers_delayed(loop: FractionalTF, n0, d0, delay_s: float, w_lo: float,
-                             poles_w=None, wgc=None, notes: list[str] | None = None) -> tuple[np.ndarray, float, float]:
-    """Phase crossovers of a delayed loop up to a tail frequency; returns (w, w_stop, tail_gain).
-
-    Below ``w_p`` (:func:`_slow_frequencies`) the grid takes 32 points per period of the delay;
-    from ``w_p`` on the phase of L falls at a rate in ``[tau/2, 3 tau/2]``, so two zeros of ``Im L``
-    are at least ``2 pi / (3 tau)`` apart and a grid of cells 0.9 times that wide sees each as one sign
-    change (exact listing). At most MAX_DELAY_CROSSINGS are listed: the others lie beyond the last
-    listed one ``w_cut``, are counted exactly from the phase (``Delta arg N0 - Delta arg D0 - tau Delta w``,
-    the delay-free increments exact) and said in ``notes``; when ``w_cut >= w_m`` (|L| decreasing)
-    their |L| is below ``|L(w_cut)|``, so the only ones that can hold a GM are the two beside the last
-    gain crossover, which are found and listed; the tail gain returned is then ``|L(w_cut)|``.
-    Past ``w_m`` not proved: an AnalysisError. ``Im L`` changes sign through an axis pole of L
-    (``poles_w``) without a zero: the cell across it is skipped.
-    """
-    if poles_w is None:
-        poles_w = axis_roots(d0)
-    poles_w = np.asarray(poles_w, dtype=float)
-    if not loop.is_strictly_proper:
-        raise AnalysisError("a delayed loop must be strictly proper for its phase crossovers to be finite in number")
-    tau = delay_s
-    w_p, w_m = _slow_frequencies(n0, d0, tau, w_lo)
-    h_slow = 0.9 * (2 * math.pi / 3) / tau
-    near_poles = np.concatenate([poles_w * (1 - 1e-9), poles_w * (1 + 1e-9)])
-
-    gain, w_start = DELAY_TAIL_GAIN, 0.0
-    roots = np.empty(0)
-    while True:
-        w_stop = _tail_frequency(n0, d0, gain)
-        found = []
-        lo_end = min(w_p, w_stop)
-        if lo_end > w_start:  # the phase of N0/D0 may turn fast here: 32 points per delay period
-            n_lin = (lo_end - w_start) / ((math.pi / 16) / tau)
-            if n_lin > MAX_DELAY_GRID:  # checked before the work
-                raise AnalysisError(f"dead time: resolving the phase crossovers below {lo_end:.6g} rad/s needs "
-                                    f"{n_lin:.3g} grid points (limit {MAX_DELAY_GRID})")
-            grid = np.unique(np.concatenate([log_grid(w_lo, lo_end, 80), np.linspace(w_start, lo_end, int(n_lin) + 2),
-                                             near_poles]))
-            found.append(_grid_crossings(loop, grid[(grid > w_start) & (grid <= lo_end)], poles_w, n0, d0))
-        truncated = False
-        if w_stop > w_p:  # monotone phase: each zero of Im L one sign change of a cell narrower than their gap
-            a = max(w_p, w_start)
-            room = MAX_DELAY_CROSSINGS + 1 - sum(f.size for f in found)
-            b = min(w_stop, a + room * 4 * math.pi / tau + h_slow)  # theta falls >= 2 pi per 4 pi/tau: >= room
-            grid = np.unique(np.concatenate([np.linspace(a, b, int(math.ceil((b - a) / h_slow)) + 2), near_poles]))
-            found.append(_grid_crossings(loop, grid[(grid >= a) & (grid <= b)], poles_w, n0, d0))
-            truncated = b < w_stop
-        roots = np.unique(np.concatenate([roots] + found))
-        if roots.size > MAX_DELAY_CROSSINGS or truncated:
-            return _truncated(loop, n0, d0, tau, roots[:MAX_DELAY_CROSSINGS], w_stop, w_p, w_m, h_slow,
-                              poles_w, wgc, notes)
-        if roots.size or gain <= DELAY_TAIL_GAIN_MIN:
-            if notes is not None:
-                notes.append(f"dead time: phase crossovers listed up to {w_stop:.6g} rad/s; beyond it |L| < {gain:g}")
-            return roots, w_stop, gain
-        gain, w_start = gain * 1e-2, w_stop
-
-
-def _count_text(n: float) -> str:
-    """An exact count as an integer while a float holds it exactly, else 6 digits."""
-    return f"{n:.0f}" if n < 2.0**53 else f"about {n:.6g}"
-
-
-def _truncated(loop, n0, d0, tau, listed, w_stop, w_p, w_m, h_slow, poles_w, wgc, notes):
-    """:func:`phase_crossovers_delayed` past MAX_DELAY_CROSSINGS: count the rest, list the two that matter."""
-    w_cut = float(listed[-1])
-    if w_cut < max(w_m, w_p):
-        raise AnalysisError(f"dead time: more than {MAX_DELAY_CROSSINGS} phase crossovers below the frequency "
-                            f"{max(w_m, w_p):.6g} rad/s from which |L| is proved to decrease; the gain margin "
-                            "cannot be chosen among them")
-    d_theta = arg_increment(n0, w_cut, w_stop)[0] - arg_increment(d0, w_cut, w_stop)[0] - tau * (w_stop - w_cut)
-    more = math.floor(-d_theta / (2 * math.pi))  # theta falls; a crossing each time it passes pi mod 2 pi
-    l_cut = float(np.abs(loop.freqresp(w_cut)))
-    extra = np.empty(0)
-    wgc = np.asarray(wgc if wgc is not None else [], dtype=float)
-    if l_cut > 1 and wgc.size and wgc.max() > w_cut:  # the last gain crossover: the crossings beside it hold the GMs
-        w_g = float(wgc.max())
-        a, b = max(w_cut, w_g - 4 * math.pi / tau - h_slow), min(w_stop, w_g + 4 * math.pi / tau + h_slow)
-        near = _grid_crossings(loop, np.linspace(a, b, int(math.ceil((b - a) / h_slow)) + 2), poles_w, n0, d0)
-        near = near[near > w_cut]
-        below, above = near[near < w_g], near[near > w_g]
-        extra = np.concatenate([below[-1:], above[:1]])
-    if notes is not None:
-        notes.append(f"dead time: phase crossovers listed up to {w_cut:.6g} rad/s (the first {listed.size}"
-                     + (f", and the {extra.size} beside the last gain crossover {float(wgc.max()):.6g} rad/s"
-                        if extra.size else "")
-                     + f"); {_count_text(max(more - extra.size, 0))} more up to {w_stop:.12g} rad/s are not listed: |L| "
-                     f"decreases from {w_m:.6g} rad/s on, so they have |L| < {l_cut:.6g} and hold no gain margin "
-                     "closer to 1 than the listed ones")
-    return np.unique(np.concatenate([listed, extra])), w_stop, l_cut
 
 
 def _limits_abs_one_plus_l(loop: FractionalTF) -> list[tuple[float, float]]:
