@@ -65,17 +65,22 @@ def crossings(L: FractionalTF, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     v = _freq(L, w)
     ok = np.isfinite(v) & (v != 0)
 
-    def brackets(vals):
+    def brackets(vals, rel):
+        # a sign change is resolvable only if one end is above the rounding of its evaluation
+        # (|Im L| / |L| or |log |L|| > 1e-12); below it a float grid sees noise, not a crossing
         s = np.signbit(vals)
-        i = np.nonzero((s[:-1] != s[1:]) & ok[:-1] & ok[1:])[0]
+        big = np.abs(rel) > 1e-12
+        i = np.nonzero((s[:-1] != s[1:]) & ok[:-1] & ok[1:] & (big[:-1] | big[1:]))[0]
         return w[i], w[i + 1]
 
     with np.errstate(all="ignore"):
-        wgc = _bisect(lambda x: np.log(np.abs(_freq(L, x))), *brackets(np.log(np.abs(v))))
-        wpc = _bisect(lambda x: np.imag(_freq(L, x)), *brackets(np.imag(v)))
+        lg = np.log(np.abs(v))
+        wgc = _bisect(lambda x: np.log(np.abs(_freq(L, x))), *brackets(lg, lg))
+        wpc = _bisect(lambda x: np.imag(_freq(L, x)), *brackets(np.imag(v), np.imag(v) / np.abs(v)))
     lpc = _freq(L, wpc)
     # Im L also changes sign through infinity at a pole on the axis (L does not exist there)
-    wpc = wpc[(np.real(lpc) < 0) & (np.abs(lpc) < 1e10)]
+    # and through 0 at a zero on the axis (GM infinite there): neither is a phase crossover
+    wpc = wpc[(np.real(lpc) < 0) & (np.abs(lpc) < 1e10) & (np.abs(lpc) > 1e-10)]
     return wgc, wpc
 
 

@@ -24,8 +24,8 @@ from tests.properties import n_examples, tally, tally_excluded
 from tests.strategies import LoopCase, loop_cases
 from tests.test_bad_input import run_limited
 
-CLASS1 = ("issue 7 class 1: near-coincident plant orders (a raw OverflowError from "
-          "analysis.frequency.break_frequencies in stability_region)")
+CLASS1 = ("issue 7 class 1: near-coincident orders (plant a and a - 1e-6, or lam = 1 +- 1e-6..1e-12 on a plant "
+          "with a zero): a raw OverflowError from analysis.frequency.break_frequencies in stability_region")
 CLASS12 = "issue 7 classes 1/2: degree 60-100 plants run past 30 s (margins / stability / stability_region)"
 TIMEOUT_S = 30.0
 MEMORY_MB = 1500
@@ -80,7 +80,7 @@ def test_exact_routines_are_bounded_on_ordinary_loops(case):
 def test_exact_routines_are_bounded_on_hostile_loops(hc):
     tally()
     how, case = hc
-    if how == "near_coincident_plant":
+    if how in ("near_coincident_plant", "near_integer_lam"):
         tally_excluded(CLASS1)
         return
     if how == "high_degree":

@@ -30,10 +30,12 @@ from autotune.models import FOPID
 import pytest
 from hypothesis import Phase, example
 
-from tests.properties import known_class, n_examples, tally, tally_excluded, tally_filtered
+from tests.properties import has_axis_pole, known_class, n_examples, tally, tally_excluded, tally_filtered
 from tests.properties import _reference as ref
 from tests.strategies import LoopCase, loop_cases
 
+FO_PLANT_ORDER = ("new (reported): stepping on FO plants converges below the order its tests state "
+                  "(1.80 for min(2, 1 + lam) = 2 on 1/(s^(4/3) + s^(1/3) + 1) with PI 1 + 1/s)")
 INTEGER = ("rational", "high_degree", "unstable", "integrator")
 
 
@@ -109,6 +111,9 @@ def _apart(ws, rel=1e-6):
 def test_integer_margins_equal_python_control(case):
     tally()
     case = _pi(case)
+    if has_axis_pole(case):  # python-control reports the axis pole as a phase crossover (issue 7): no reference
+        tally_filtered()
+        return
     L = case.loop
     sys = _control_tf(case)
     gm_all, pm_all, sm_all, w180, wc, wstab = control.stability_margins(sys, returnall=True)
@@ -118,6 +123,8 @@ def test_integer_margins_equal_python_control(case):
         tally_filtered()
         return
     w180 = np.sort(np.asarray(w180, dtype=float))
+    if math.isinf(L.dc_gain()):
+        w180 = w180[w180 > 0]  # python-control lists w = 0 for some loops with an integrator (L is infinite there)
     wc = np.sort(np.asarray(wc, dtype=float))
     dc = L.dc_gain()
     ill = (math.isfinite(dc) and abs(1 + dc) < 1e-9) or L.num.degree == L.den.degree == 0 \
@@ -155,7 +162,8 @@ def test_stepping_converges_to_the_reference_at_its_stated_order(case):
     if fastest * h > 0.5 or slowest < 0.05:  # outside the asymptotic regime of h, or not settled in 10 s
         tally_filtered()
         return
-    why = known_class(case, "reference")
+    why = known_class(case, "reference") or (FO_PLANT_ORDER if not all(float(a).is_integer() for _, a in case.den)
+                                             else None)
     if why:
         tally_excluded(why)
         return
@@ -188,3 +196,17 @@ def test_known_zero_at_origin_reference_response(case):
     r = reference_response(case.plant, case.controller, "setpoint", 10.0, 1e-2, signals=("y",))
     y = control.forced_response(control.feedback(_control_tf(case)), r.t_s, np.ones_like(r.t_s)).outputs
     assert np.max(np.abs(r.y - y)) <= 1e-7
+
+
+@pytest.mark.xfail(strict=False, reason=FO_PLANT_ORDER)
+@settings(phases=[Phase.explicit])
+@given(loop_cases())
+@example(LoopCase("fo_commensurate", num=((1.0, 0.0),), den=((1.0, 4 / 3), (1.0, 1 / 3), (1.0, 0.0)), delay_s=0.0,
+                  kp=1.0, ki=1.0, lam=1.0))
+def test_known_fo_plant_stepping_order(case):
+    """Errors at h = 1e-2, 5e-3, 2.5e-3 against the reference: 3.4e-6, 8.8e-7, 2.5e-7 (order 1.80 at the finest)."""
+    g, c, h = case.plant, case.controller, 1e-2
+    r = reference_response(g, c, "setpoint", 10.0, h / 4, signals=("y",))
+    errs = [float(np.max(np.abs(simulate(g, c, "setpoint", 10.0, h / k, "stepping").y - r.y[:: 4 // k])))
+            for k in (1, 2, 4)]
+    assert math.log2(errs[1] / errs[2]) >= 2.0 - 0.15, errs

@@ -105,15 +105,17 @@ def _grid_margins(L):
 
 
 def _ise_quad(L) -> float:
-    """(1/pi) int_0^inf |E(jw)|^2 dw, E = 1/(s (1 + L)), by quad on x = log w in unit pieces."""
+    """(1/pi) int_0^inf |E(jw)|^2 dw, E = 1/(s (1 + L)), by quad on x = log w in pieces."""
     def f(x):
         w = math.exp(x)
         e = 1.0 / (1j * w * (1.0 + complex(L.freqresp(w))))
         return abs(e) ** 2 * w
 
+    # x over [-300, 300]: an FO error's low-frequency integrand decays only like w^(2 lam - 1)
+    edges = np.concatenate([np.arange(-300.0, -20.0, 5.0), np.arange(-20.0, 20.0, 1.0), np.arange(20.0, 301.0, 5.0)])
     total = 0.0
-    for a in np.arange(-40.0, 40.0, 1.0):
-        total += quad(f, a, a + 1.0, epsabs=0.0, epsrel=1e-12, limit=200)[0]
+    for a, b in zip(edges[:-1], edges[1:]):
+        total += quad(f, a, b, epsabs=0.0, epsrel=1e-12, limit=200)[0]
     return total / math.pi
 
 
