@@ -93,13 +93,14 @@ def test_high_gain_margins_bounded_and_right(k_gain):
     assert m.gm_increase_db == pytest.approx(20 * math.log10(gm_inc), rel=1e-6, abs=1e-12)
     assert m.gm_decrease_db == pytest.approx(20 * math.log10(gm_dec), rel=1e-6, abs=1e-12)
     listed = np.array(m.phase_crossovers_rad_s)
-    assert listed.size == MAX_DELAY_CROSSINGS + 2
-    ref_first = p_crossings(1.0, 1.0, np.arange(MAX_DELAY_CROSSINGS))
-    np.testing.assert_allclose(listed[:MAX_DELAY_CROSSINGS], ref_first, rtol=1e-12)
+    n_first = listed.size - 2  # those below the slow-phase frequency and MAX_DELAY_CROSSINGS beyond it
+    assert MAX_DELAY_CROSSINGS <= n_first <= MAX_DELAY_CROSSINGS + 5
+    np.testing.assert_allclose(listed[:n_first], p_crossings(1.0, 1.0, np.arange(n_first)), rtol=1e-12)
+    np.testing.assert_allclose(listed[-2:], [before, after], rtol=1e-12)
     note = next(n for n in m.notes if "not listed" in n)
     n_more = int(note.split(" more up to ")[0].split("; ")[-1])
     w_stop = float(note.split(" more up to ")[1].split(" rad/s")[0])
-    ref_more = int((w_stop + math.atan(w_stop) - math.pi) // (2 * math.pi)) + 1 - MAX_DELAY_CROSSINGS - 2
+    ref_more = int((w_stop + math.atan(w_stop) - math.pi) // (2 * math.pi)) + 1 - listed.size
     assert n_more == ref_more
 
 

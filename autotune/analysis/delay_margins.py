@@ -32,7 +32,7 @@ DELAY_TAIL_GAIN_MIN = 1e-8
 MAX_DELAY_CROSSINGS = 10_000
 #: Grid points resolving the delay's phase roll (below the slow-phase frequency, and in the band
 #: of |L| near 1 for Ms); a larger need is an AnalysisError (crossovers) or a stated bound (Ms).
-MAX_DELAY_GRID = 400_000
+MAX_DELAY_GRID = 2_000_000
 
 
 def _off_axis_singularities(x: np.ndarray, n0: QuasiPolynomial, d0: QuasiPolynomial) -> np.ndarray:
@@ -66,9 +66,9 @@ def _log_deviation(q: QuasiPolynomial, x: np.ndarray) -> np.ndarray:
         return np.zeros(np.shape(x))
     c = np.array([abs(t.coef) for t in q.terms[1:]]) / abs(top.coef)
     a = np.array([t.order for t in q.terms[1:]])
-    r = c[:, None] * np.exp((a[:, None] - top.order) * np.asarray(x)[None, :])
-    e, f = r.sum(axis=0), (a[:, None] * r).sum(axis=0)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):  # inf: the top term does not dominate
+        r = c[:, None] * np.exp((a[:, None] - top.order) * np.asarray(x)[None, :])
+        e, f = r.sum(axis=0), (a[:, None] * r).sum(axis=0)
         return np.where(e < 1.0, (f + top.order * e) / (1.0 - e), np.inf)
 
 
@@ -134,31 +134,31 @@ def phase_crossovers_delayed(loop: FractionalTF, n0, d0, delay_s: float, w_lo: f
     near_poles = np.concatenate([poles_w * (1 - 1e-9), poles_w * (1 + 1e-9)])
 
     gain, w_start = DELAY_TAIL_GAIN, 0.0
-    roots = np.empty(0)
     while True:
         w_stop = _tail_frequency(n0, d0, gain)
-        found = []
+        found, low = [], np.empty(0)
         lo_end = min(w_p, w_stop)
         if lo_end > w_start:  # the phase of N0/D0 may turn fast here: 32 points per delay period
             n_lin = (lo_end - w_start) / ((math.pi / 16) / tau)
             if n_lin > MAX_DELAY_GRID:  # checked before the work
                 raise AnalysisError(f"dead time: resolving the phase crossovers below {lo_end:.6g} rad/s needs "
-                                    f"{n_lin:.3g} grid points (limit {MAX_DELAY_GRID})")
+                                    f"{n_lin:.3g} grid points (work limit {MAX_DELAY_GRID})")
             grid = np.unique(np.concatenate([log_grid(w_lo, lo_end, 80), np.linspace(w_start, lo_end, int(n_lin) + 2),
                                              near_poles]))
-            found.append(_grid_crossings(loop, grid[(grid > w_start) & (grid <= lo_end)], poles_w, n0, d0))
-        truncated = False
+            low = _grid_crossings(loop, grid[(grid > w_start) & (grid <= lo_end)], poles_w, n0, d0)
+        truncated, mono = False, np.empty(0)
         if w_stop > w_p:  # monotone phase: each zero of Im L one sign change of a cell narrower than their gap
             a = max(w_p, w_start)
-            room = MAX_DELAY_CROSSINGS + 1 - sum(f.size for f in found)
+            room = MAX_DELAY_CROSSINGS + 1  # the cap is on these: every crossing below w_p is listed
             b = min(w_stop, a + room * 4 * math.pi / tau + h_slow)  # theta falls >= 2 pi per 4 pi/tau: >= room
             grid = np.unique(np.concatenate([np.linspace(a, b, int(math.ceil((b - a) / h_slow)) + 2), near_poles]))
-            found.append(_grid_crossings(loop, grid[(grid >= a) & (grid <= b)], poles_w, n0, d0))
-            truncated = b < w_stop
-        roots = np.unique(np.concatenate([roots] + found))
-        if roots.size > MAX_DELAY_CROSSINGS or truncated:
-            return _truncated(loop, n0, d0, tau, roots[:MAX_DELAY_CROSSINGS], w_stop, w_p, w_m, h_slow,
-                              poles_w, wgc, notes)
+            mono = _grid_crossings(loop, grid[(grid >= a) & (grid <= b)], poles_w, n0, d0)
+            mono = mono[mono > low.max()] if low.size else mono
+            truncated = b < w_stop or mono.size > MAX_DELAY_CROSSINGS
+        roots = np.unique(np.concatenate([low, mono]))
+        if truncated:
+            listed = np.unique(np.concatenate([low, np.sort(mono)[:MAX_DELAY_CROSSINGS]]))
+            return _truncated(loop, n0, d0, tau, listed, w_stop, w_p, w_m, h_slow, poles_w, wgc, notes)
         if roots.size or gain <= DELAY_TAIL_GAIN_MIN:
             if notes is not None:
                 notes.append(f"dead time: phase crossovers listed up to {w_stop:.6g} rad/s; beyond it |L| < {gain:g}")
@@ -175,9 +175,9 @@ def _truncated(loop, n0, d0, tau, listed, w_stop, w_p, w_m, h_slow, poles_w, wgc
     """:func:`phase_crossovers_delayed` past MAX_DELAY_CROSSINGS: count the rest, list the two that matter."""
     w_cut = float(listed[-1])
     if w_cut < max(w_m, w_p):
-        raise AnalysisError(f"dead time: more than {MAX_DELAY_CROSSINGS} phase crossovers below the frequency "
-                            f"{max(w_m, w_p):.6g} rad/s from which |L| is proved to decrease; the gain margin "
-                            "cannot be chosen among them")
+        raise AnalysisError(f"dead time: more than {MAX_DELAY_CROSSINGS} phase crossovers (work limit) below "
+                            f"{w_m:.6g} rad/s, from which |L| is proved to decrease; the gain margin cannot be "
+                            "chosen among them")
     d_theta = arg_increment(n0, w_cut, w_stop)[0] - arg_increment(d0, w_cut, w_stop)[0] - tau * (w_stop - w_cut)
     more = math.floor(-d_theta / (2 * math.pi))  # theta falls; a crossing each time it passes pi mod 2 pi
     l_cut = float(np.abs(loop.freqresp(w_cut)))
@@ -191,7 +191,7 @@ def _truncated(loop, n0, d0, tau, listed, w_stop, w_p, w_m, h_slow, poles_w, wgc
         below, above = near[near < w_g], near[near > w_g]
         extra = np.concatenate([below[-1:], above[:1]])
     if notes is not None:
-        notes.append(f"dead time: phase crossovers listed up to {w_cut:.6g} rad/s (the first {listed.size}"
+        notes.append(f"dead time: phase crossovers listed up to {w_cut:.6g} rad/s (the first {listed.size}, a work limit"
                      + (f", and the {extra.size} beside the last gain crossover {float(wgc.max()):.6g} rad/s"
                         if extra.size else "")
                      + f"); {_count_text(max(more - extra.size, 0))} more up to {w_stop:.12g} rad/s are not listed: |L| "

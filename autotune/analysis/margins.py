@@ -364,7 +364,7 @@ def _sensitivity_peak_band(loop: FractionalTF, n0, d0, delay_s: float, wgc, wpc,
         best = min(best, _sensitivity_peak_delayed(loop, np.unique(np.concatenate(parts))))
     if need > MAX_DELAY_GRID:
         notes.append(f"dead time: Ms is a lower bound: the band where | |L| - 1 | < {b:.3g} needs {need:.3g} grid "
-                     f"points (limit {MAX_DELAY_GRID}); {used:.3g} of them, from its low end, were searched")
+                     f"points (work limit {MAX_DELAY_GRID}); {used:.3g} of them, from its low end, were searched")
     else:
         notes.append(f"dead time: Ms from a grid resolving the delay's phase roll where | |L| - 1 | < {b:.3g} "
                      f"(elsewhere |S| <= {1 / b:.6g} by |1 + L| >= | |L| - 1 |), refined on d|S|/dw = 0")
