@@ -84,6 +84,15 @@ def closed_loop_poles(q: QuasiPolynomial, max_degree: int = 600) -> Poles:
         scale = sum(abs(t.coef) * abs(z) ** t.order for t in q.terms)
         qz = complex(q(np.array([z]))[0])
         if abs(qz) <= 1e-11 * scale and abs(math.atan2(z.imag, z.real)) < math.pi:
+            # |Q(z)| at rounding level only says z is a root of a nearby polynomial; how far the
+            # true root may be is that rounding over |Q'(z)|. A multiplied-out high-degree Q (a
+            # root cluster) moves its roots by more than the root itself: not a pole we know.
+            radius = 4 * len(q.terms) * 2.0**-53 * scale / max(abs(complex(dq_ds(q, np.array([z]))[0])), 1e-300)
+            if not approx and radius > 1e-6 * max(abs(z), 1e-300):
+                raise AnalysisError(
+                    f"closed-loop pole near s = {z:.6g} is not determined in double precision (rounding of the "
+                    f"degree-{q.degree:g} characteristic polynomial moves it by up to {radius:.2g}): the multiplied-out "
+                    "polynomial is too ill-conditioned (e.g. a high power of one factor)")
             if not any(abs(z - o) <= 1e-9 * max(abs(z), 1.0) for o in out_s):
                 out_s.append(z)
                 out_dq.append(complex(dq_ds(q, np.array([z]))[0]))

@@ -51,24 +51,23 @@ class StabilityVerdict:
 
     @property
     def summary(self) -> str:
-        """What was found, in words that agree with ``stable``: never "unstable" with no pole named.
+        """What was found, in words that agree with ``stable`` (never "UNSTABLE" with no pole named).
 
-        ``stable``; ``unstable: k closed-loop pole(s) in Re s > 0`` (plus the axis/infinity
-        findings); ``marginal: closed-loop pole(s) on the imaginary axis (0 in Re s > 0)``;
-        ``not stable: a closed-loop pole at infinity (1 + L loses its leading term)``.
+        ``stable: 0 closed-loop pole(s) in Re s > 0``; ``UNSTABLE: k closed-loop pole(s) in Re s > 0``
+        (plus what else was found); ``MARGINAL: closed-loop pole(s) on the imaginary axis, 0 in
+        Re s > 0``; ``NOT STABLE: a closed-loop pole at infinity, 0 in Re s > 0``.
         """
         if self.stable:
-            return "stable: 0 closed-loop poles in Re s > 0"
+            return "stable: 0 closed-loop pole(s) in Re s > 0"
         extra = []
         if self.axis_poles:
             extra.append("closed-loop pole(s) on the imaginary axis")
         if any("pole at infinity" in n for n in self.notes):
             extra.append("a closed-loop pole at infinity")
         if self.rhp_poles > 0:
-            return f"unstable: {self.rhp_poles} closed-loop pole(s) in Re s > 0" + "".join(f"; {e}" for e in extra)
-        if self.axis_poles:
-            return "marginal: " + "; ".join(extra) + " (0 in Re s > 0)"
-        return "not stable: " + ("; ".join(extra) or "see notes") + " (0 in Re s > 0)"
+            return f"UNSTABLE: {self.rhp_poles} closed-loop pole(s) in Re s > 0" + "".join(f"; {e}" for e in extra)
+        head = "MARGINAL" if self.axis_poles else "NOT STABLE"
+        return f"{head}: {'; '.join(extra) or 'see the notes'}, 0 in Re s > 0"
 
     def as_dict(self) -> dict:
         return {"stable": self.stable, "rhp_poles": self.rhp_poles, "axis_poles": self.axis_poles,

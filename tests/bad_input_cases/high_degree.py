@@ -92,7 +92,9 @@ def ref_gain_crossovers(ref: Factored, per_decade: int = 400) -> np.ndarray:
     g = ref.log_abs_L(w)
     out = []
     for i in np.nonzero(np.sign(g[:-1]) != np.sign(g[1:]))[0]:
-        out.append(brentq(lambda v: float(ref.log_abs_L(v)), w[i], w[i + 1], xtol=1e-15, rtol=8.9e-16))
+        r = brentq(lambda v: float(ref.log_abs_L(v)), w[i], w[i + 1], xtol=1e-15, rtol=8.9e-16)
+        if not out or r > out[-1] * (1 + 1e-12):  # a grid point on the root brackets it twice
+            out.append(r)
     return np.array(out)
 
 
@@ -164,7 +166,7 @@ def _stability_matches(ref: Factored):
         z, dist = ref_rhp_count(ref)
         assert dist > 1e-6, "the reference loop is too close to marginal for this case"
         assert v.rhp_poles == z and v.stable == (z == 0) and not v.axis_poles, (v, z)
-        assert ("stable" if z == 0 else "unstable") == v.summary.split(":")[0], v.summary
+        assert ("stable" if z == 0 else "UNSTABLE") == v.summary.split(":")[0], v.summary
         return True
 
     return (lambda: closed_loop_stability(ref.loop())), check
@@ -217,7 +219,7 @@ def _summary_marginal():
 
     return value_case("hideg-summary-marginal", lambda: closed_loop_stability(FractionalTF.parse("1/(s^2 + 1)")),
                       lambda v: (not v.stable and v.rhp_poles == 0 and v.axis_poles
-                                 and v.summary.startswith("marginal: closed-loop pole(s) on the imaginary axis")))
+                                 and v.summary.startswith("MARGINAL: closed-loop pole(s) on the imaginary axis")))
 
 
 def _summary_is_never_unstable_with_zero():
@@ -228,7 +230,7 @@ def _summary_is_never_unstable_with_zero():
                 for ax, notes in ((True, ()), (False, ("a closed-loop pole at infinity",)), (False, ()))]
 
     return value_case("hideg-summary-never-unstable-with-0", fn,
-                      lambda s: all(not x.startswith("unstable") for x in s) and s[0].startswith("marginal")
+                      lambda s: all(not x.startswith("UNSTABLE") for x in s) and s[0].startswith("MARGINAL")
                       and "infinity" in s[1])
 
 
