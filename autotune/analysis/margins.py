@@ -300,9 +300,10 @@ def _sensitivity_peak_delayed(loop: FractionalTF, grid: np.ndarray) -> tuple[flo
         dist = np.abs(1.0 + loop.freqresp(grid))
 
     def slope(w):
-        nv, dv = n.at_jw(w), d.at_jw(w)
-        dl = (n.at_jw_dw(w) * dv - nv * d.at_jw_dw(w)) / dv**2
-        return float(np.real(np.conj(1.0 + nv / dv) * dl))
+        with np.errstate(all="ignore"):  # a high-degree D overflows its square far above the band
+            nv, dv = n.at_jw(w), d.at_jw(w)
+            dl = (n.at_jw_dw(w) * dv - nv * d.at_jw_dw(w)) / dv**2
+            return float(np.real(np.conj(1.0 + nv / dv) * dl))
 
     cands = _limits_abs_one_plus_l(loop)
     finite = np.isfinite(dist)
