@@ -565,6 +565,9 @@ def matignon(q: QuasiPolynomial, max_denominator: int = 100, max_degree: int = 4
     """Matignon's stability test for a delay-free, commensurate Q (raises if not applicable)."""
     if q.has_delay:
         raise AnalysisError("Matignon's test does not apply with dead time")
+    if needs_cells(q, what="Matignon's test"):  # np.roots of a multiplied-out root cluster: not determined
+        raise AnalysisError(f"Matignon's test: the roots of the multiplied-out degree-{q.degree:g} polynomial are not "
+                            "determined in double precision (the argument-principle count stands alone)")
     m = commensurate_m(q.orders, max_denominator)
     if m is None:
         raise AnalysisError(f"orders {q.orders} are not commensurate with a denominator <= {max_denominator}")
