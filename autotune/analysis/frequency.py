@@ -15,15 +15,24 @@ from autotune.models.quasipolynomial import QuasiPolynomial, _unit_jpow
 
 
 def break_frequencies(*qps: QuasiPolynomial) -> np.ndarray:
-    """Frequencies where two terms of one quasi-polynomial have equal magnitude."""
+    """Frequencies where two terms of one quasi-polynomial have equal magnitude.
+
+    Worked in log w: near-coincident orders (``w^1`` and ``w^0.9999999``) or huge coefficient
+    ratios put a break at ``10^(1e7)`` rad/s; breaks a float cannot hold are left out.
+    """
     out = []
     for qp in qps:
         terms = [t for t in qp.terms]
         for i, a in enumerate(terms):
             for b in terms[i + 1:]:
                 if a.order != b.order:
-                    out.append((abs(a.coef) / abs(b.coef)) ** (1.0 / (b.order - a.order)))
+                    x = (math.log(abs(a.coef)) - math.log(abs(b.coef))) / (b.order - a.order)
+                    if abs(x) < _LOG_FLOAT_MAX:
+                        out.append(math.exp(x))
     return np.array(sorted(out))
+
+
+_LOG_FLOAT_MAX = math.log(1e300)
 
 
 def log_grid(w_lo: float, w_hi: float, per_decade: int = 40) -> np.ndarray:
