@@ -78,9 +78,11 @@ def crossings(L: FractionalTF, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         wgc = _bisect(lambda x: np.log(np.abs(_freq(L, x))), *brackets(lg, lg))
         wpc = _bisect(lambda x: np.imag(_freq(L, x)), *brackets(np.imag(v), np.imag(v) / np.abs(v)))
     lpc = _freq(L, wpc)
-    # Im L also changes sign through infinity at a pole on the axis (L does not exist there)
-    # and through 0 at a zero on the axis (GM infinite there): neither is a phase crossover
-    wpc = wpc[(np.real(lpc) < 0) & (np.abs(lpc) < 1e10) & (np.abs(lpc) > 1e-10)]
+    # Im L also changes sign through infinity at a pole on the axis (L does not exist there) and
+    # through 0 at a zero on the axis (Re L changes sign with it): neither is a phase crossover
+    side = np.real(_freq(L, wpc * (1 - 1e-7))) < 0
+    side &= np.real(_freq(L, wpc * (1 + 1e-7))) < 0
+    wpc = wpc[(np.real(lpc) < 0) & side & (np.abs(lpc) < 1e10)]
     return wgc, wpc
 
 

@@ -111,12 +111,17 @@ def _ise_quad(L) -> float:
         e = 1.0 / (1j * w * (1.0 + complex(L.freqresp(w))))
         return abs(e) ** 2 * w
 
-    # x over [-300, 300]: an FO error's low-frequency integrand decays only like w^(2 lam - 1)
-    edges = np.concatenate([np.arange(-300.0, -20.0, 5.0), np.arange(-20.0, 20.0, 1.0), np.arange(20.0, 301.0, 5.0)])
+    # x over [-120, 120], plus the power-law tails beyond (an FO error's low-frequency integrand
+    # decays only like w^(2 lam - 1)), fitted on the last 10 units of x
+    edges = np.concatenate([np.arange(-120.0, -20.0, 5.0), np.arange(-20.0, 20.0, 1.0), np.arange(20.0, 121.0, 5.0)])
     total = 0.0
     for a, b in zip(edges[:-1], edges[1:]):
         total += quad(f, a, b, epsabs=0.0, epsrel=1e-12, limit=200)[0]
-    return total / math.pi
+    k_lo = (math.log(f(-110.0)) - math.log(f(-120.0))) / 10.0
+    k_hi = (math.log(f(120.0)) - math.log(f(110.0))) / 10.0
+    if k_lo <= 0 or k_hi >= 0:
+        return math.inf
+    return (total + f(-120.0) / k_lo - f(120.0) / k_hi) / math.pi
 
 
 @settings(max_examples=n_examples(20, long=300, dev=5))
