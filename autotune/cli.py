@@ -62,6 +62,12 @@ def _print_margins_table(rows) -> None:
               f"{m.ms:>7.4f} {m.delay_margin_s:>7.4f} {str(a.stability.stable):>6}")
 
 
+def _some(ws, shown: int = 12) -> str:
+    """A crossover list for a terminal: the first ``shown`` (the JSON output has them all)."""
+    head = ", ".join(f"{w:.10g}" for w in ws[:shown])
+    return f"[{head}" + (f", ... {len(ws) - shown} more (--json lists all)]" if len(ws) > shown else "]")
+
+
 def cmd_analyze(args) -> int:
     from autotune.analysis.loop_analysis import analyze_loop
     from autotune.io.jsonout import dumps
@@ -103,11 +109,11 @@ def cmd_analyze(args) -> int:
     print(f"problem   {problem.name}  ({problem.plant_source})")
     print(f"plant     G(s) = {problem.plant}")
     print(f"controller C(s) = {ctrl}")
-    print(f"GM        {m.gm_db:.6g} dB (abs {m.gm_abs:.6g}) at {m.wpc_rad_s} rad/s; phase crossovers {list(m.phase_crossovers_rad_s)}")
-    print(f"PM        {m.pm_deg:.6g} deg at {m.wgc_rad_s} rad/s; gain crossovers {list(m.gain_crossovers_rad_s)}")
+    print(f"GM        {m.gm_db:.6g} dB (abs {m.gm_abs:.6g}) at {m.wpc_rad_s} rad/s; phase crossovers {_some(m.phase_crossovers_rad_s)}")
+    print(f"PM        {m.pm_deg:.6g} deg at {m.wgc_rad_s} rad/s; gain crossovers {_some(m.gain_crossovers_rad_s)}")
     print(f"Ms        {m.ms:.6g} at {m.wms_rad_s} rad/s; delay margin {m.delay_margin_s:.6g} s")
     v = a.stability
-    print(f"stability {'stable' if v.stable else 'UNSTABLE'}: {v.rhp_poles} closed-loop pole(s) in Re s > 0 ({v.method})")
+    print(f"stability {v.summary} ({v.method})")
     if a.matignon is not None:
         r = a.matignon
         print(f"Matignon  w = s^(1/{r.m}): min |arg w| = {r.min_abs_arg_rad:.6g} rad vs pi/(2m) = {r.threshold_rad:.6g}: "
