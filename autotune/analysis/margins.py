@@ -148,28 +148,64 @@ def axis_singularities(n0: QuasiPolynomial, d0: QuasiPolynomial, notes: list[str
     return poles, zeros
 
 
+def _two_sided_quotient(a: list[float], c: float) -> tuple[list[float], float]:
+    """``(b, rem)``: ``a(u) = (u + c) b(u) + rem`` (coefficients highest power first), each coefficient
+    of b from the forward or the backward recurrence, whichever has the smaller rounding-error bound.
+
+    The forward recurrence ``b_i = a_i - c b_{i-1}`` cancels where the exact quotient has a zero
+    coefficient, leaving ``~eps`` for the 0 (with an inexact root w0, ``1 - w0^2 = -8.9e-16``): as the
+    lowest-order term, that residue dominates ``Im(M conj P)`` as ``w -> 0`` and makes a false
+    phase crossover at ``w ~ 1e-15``. The backward recurrence ``q_j = (alpha_j - q_{j-1}) / c``
+    (lowest power first) gives such low-order coefficients exactly (``0 / c = 0``) and the forward one
+    the high-order ones, so each is taken where its bound is smaller; a coefficient within its
+    bound of 0 is 0 (the data do not determine it, and a residue there is not a term of L).
+    """
+    eps = np.finfo(float).eps
+    dc = 8 * eps * c  # w0 is a root refined to machine precision: c = w0^2 to a few ulps
+    n = len(a) - 1
+    fwd, efwd = [a[0]], [0.0]
+    for i in range(1, n + 1):
+        v = a[i] - c * fwd[-1]
+        efwd.append(eps * (abs(a[i]) + 2 * abs(c * fwd[-1])) + c * efwd[-1] + dc * abs(fwd[-1]))
+        fwd.append(v)
+    rem = fwd.pop()
+    efwd.pop()
+    alpha = a[::-1]  # lowest power first
+    bwd, ebwd = [], []
+    for j in range(n):
+        prev, eprev = (bwd[-1], ebwd[-1]) if bwd else (0.0, 0.0)
+        v = (alpha[j] - prev) / c
+        bwd.append(v)
+        ebwd.append((eps * (abs(alpha[j]) + abs(prev)) + eprev) / c + abs(v) * (eps + dc / c))
+    bwd, ebwd = bwd[::-1], ebwd[::-1]  # highest power first, like fwd
+    out = []
+    for f, ef, g, eg in zip(fwd, efwd, bwd, ebwd):
+        v, e = (f, ef) if ef <= eg else (g, eg)
+        out.append(0.0 if abs(v) <= e else v)
+    return out, rem
+
+
 def divide_axis_factor(q: QuasiPolynomial, w0: float, tol: float = AXIS_TOL) -> QuasiPolynomial | None:
     """``Q / (s^2 + w0^2)`` when Q has that factor (to ``tol``, relative), else None.
 
     The terms of Q whose orders agree mod 2 form ``s^r`` times a polynomial in ``u = s^2``;
-    each such group is divided by ``u + w0^2`` synthetically, and must leave no remainder.
+    each such group is divided by ``u + w0^2`` (:func:`_two_sided_quotient`: no rounding residue
+    left as a term where the exact quotient has none), and must leave no remainder.
     """
     groups: dict[float, dict[int, float]] = {}
     for t in q.terms:
         r = round(t.order % 2.0, 9) % 2.0
         groups.setdefault(r, {})[int(round((t.order - r) / 2))] = t.coef
     out = []
-    u0 = -w0 * w0
+    c = w0 * w0
     for r, g in groups.items():
         top = max(g)
-        a = [g.get(k, 0.0) for k in range(top, -1, -1)]
-        b = [a[0]]
-        for c in a[1:]:
-            b.append(c + u0 * b[-1])
-        rem = b.pop()
-        if abs(rem) > tol * sum(abs(c) * w0 ** (2 * k) for k, c in g.items()):
+        if top == 0:  # a constant group has no factor u + w0^2 (w0 > 0)
             return None
-        out += [(c, r + 2 * (top - 1 - i)) for i, c in enumerate(b)]
+        b, rem = _two_sided_quotient([g.get(k, 0.0) for k in range(top, -1, -1)], c)
+        if abs(rem) > tol * sum(abs(v) * w0 ** (2 * k) for k, v in g.items()):
+            return None
+        out += [(v, r + 2 * (top - 1 - i)) for i, v in enumerate(b) if v != 0.0]
     p = QuasiPolynomial.from_terms(out)
     return None if p.is_zero else p
 
