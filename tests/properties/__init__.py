@@ -105,8 +105,6 @@ def has_zero_at_origin(case) -> bool:
 
 def known_class(case, where: str = "margins") -> str | None:
     """The issue 7 class (or new defect, reported) an example belongs to while it still fails."""
-    if where == "margins" and case.lam != round(case.lam) and has_axis_pole(case):
-        return "issue 7 class 3: axis pole with a FO controller (false phase crossover near w = 0)"
     if where == "sbl" and has_zero_at_origin(case):
         return "new (reported): SBL misses the real-root boundary when G(0) = 0"
     if where == "reference" and has_zero_at_origin(case):

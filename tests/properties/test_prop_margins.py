@@ -16,7 +16,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 from hypothesis import Phase, example, given, settings
 
 from autotune.analysis.margins import margins
@@ -188,15 +187,28 @@ def test_a_dense_grid_finds_the_reported_crossings_and_no_others(case):
                                                           m.phase_crossovers_rad_s)
 
 
-@pytest.mark.xfail(strict=False, reason="issue 7 class 3: axis pole with a FO controller gives a false phase "
-                   "crossover at w ~ 1e-15 (GM ~ 1e-23)")
 @settings(phases=[Phase.explicit])
 @given(loop_cases())
 @example(LoopCase("unstable", num=((1.0, 0.0),), den=((1.0, 3.0), (1.0, 2.0), (1.0, 1.0), (1.0, 0.0)), delay_s=0.0,
                   kp=1.0, ki=1.0, lam=1.5))
-def test_known_class3_axis_pole_with_fo_controller(case):
-    """1/((s+1)(s^2+1)) with 1 + 1/s^1.5: the minimal example of the excluded sub-class."""
+@example(LoopCase("unstable", num=((1.0, 0.0),), den=((1.0, 3.0), (1.0, 2.0), (0.09, 1.0), (0.09, 0.0)), delay_s=0.0,
+                  kp=1.0, ki=1.0, lam=1.3))
+@example(LoopCase("unstable", num=((1.0, 0.0),), den=((1.0, 3.0), (1.0, 2.0), (1.0, 1.0), (1.0, 0.0)), delay_s=0.0,
+                  kp=1.0, ki=1.0, lam=1.9))
+def test_class3_axis_pole_with_fo_controller_regression(case):
+    """1/((s+1)(s^2+1)) with 1 + 1/s^1.5 (was: a false phase crossover at 8.9e-16 rad/s, GM 2.6e-23,
+    from the rounding residue the division by s^2 + w0^2 left as a lowest-order term). The reported
+    phase crossovers are the grid's (1e-18 .. 1e4 rad/s, Im L bracketed, the pole excluded) and
+    Matignon's RHP count of D0 + k N0 changes across each GM (0.99 GM vs 1.01 GM)."""
+    from tests.bad_input_cases.axis_poles_fo import grid_phase_crossovers, matignon_rhp
+
     L = case.loop
     m = margins(L, sensitivity=False)
+    grid_pc = grid_phase_crossovers(L, [1.0, 0.3])
+    assert len(m.phase_crossovers_rad_s) == len(grid_pc), (case, m.phase_crossovers_rad_s, grid_pc)
+    for x, r in zip(sorted(m.phase_crossovers_rad_s), sorted(grid_pc)):
+        assert abs(x - r) <= 1e-9 * r, (case, m.phase_crossovers_rad_s, grid_pc)
+    assert all(g > 1e-8 for g in m.gm_abs_all), (case, m.gm_abs_all)
     for k, w in zip(m.gm_abs_all, m.phase_crossovers_rad_s):
         assert abs(1 + k * complex(L.freqresp(w))) <= ON_AXIS_TOL, (case, k, w)
+        assert matignon_rhp(L, 0.99 * k) != matignon_rhp(L, 1.01 * k), (case, k)
