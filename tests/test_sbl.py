@@ -219,3 +219,17 @@ def test_cells_labelled_in_one_pass_equal_a_mask_per_cell(name):
         r, c = np.unravel_index(np.where(mask, depth, -1).argmax(), mask.shape)
         assert cell.test_point == (float(kp_axis[c]), float(ki_axis[r]))
         assert cell.area_fraction == pytest.approx(mask.mean(), rel=1e-12)
+
+
+@pytest.mark.parametrize("name", sorted(PLANTS))
+@pytest.mark.parametrize("lam", [0.5, 1.0, 1.5])
+def test_real_root_boundary_is_ki_zero_when_g0_is_finite(name, lam):
+    """G(0) finite and non-zero (a = 0 < lam): the s = 0 boundary stays Ki = 0, and the exact
+    verdict changes across it on a stabilising Kp (origin zeros/poles: tests/test_sbl_origin.py)."""
+    g = PLANTS[name]
+    real = [c for c in boundary_curves(g, lam) if c.kind == "real-root"]
+    assert len(real) == 1 and real[0].ki[0] == 0.0
+    kp = 0.05
+    below = closed_loop_stability(loop(FOPID(kp, -1e-4, lam), g)).stable
+    above = closed_loop_stability(loop(FOPID(kp, 1e-4, lam), g)).stable
+    assert below != above

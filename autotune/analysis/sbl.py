@@ -6,9 +6,10 @@ imaginary axis gives the complex-root boundary
 
     Ki(w) = -Y w**lam / sin(lam pi/2),    Kp(w) = X + Y cot(lam pi/2),
 
-the real-root boundary ``Ki = 0`` (a root at s = 0, when G(0) is finite and non-zero
-and phi = 0), and the infinite-root boundary ``Kp = -a_n / (A b_n)`` for a biproper
-delay-free plant. The curves cut the plane into cells; each cell is labelled by one
+the real-root boundary (a root at s = 0, phi = 0; with ``G ~ g0 s^a`` near 0: ``Ki = 0``
+for a < lam, ``Ki = -1/(A g0)`` for a = lam, none for a > lam, see :func:`real_root_ki`),
+and the infinite-root boundary ``Kp = -a_n / (A b_n)`` for a biproper delay-free plant
+(``1 + C A G -> 1 + Kp A b_n/a_n`` as s -> inf; a strictly proper plant has none). The curves cut the plane into cells; each cell is labelled by one
 exact stability test (:func:`autotune.analysis.stability.closed_loop_stability`) at its
 deepest interior point. ``contains`` is always the exact test, never the picture.
 """
@@ -94,6 +95,43 @@ def complex_root_boundary(plant: FractionalTF, lam: float, w_rad_s, tester: Test
     return kp, ki
 
 
+def origin_asymptote(plant: FractionalTF) -> tuple[float, float]:
+    """``(a, g0)`` with ``G(s) ~ g0 s**a`` as s -> 0 (a > 0: zeros at the origin, a < 0: poles there).
+
+    A delay factor tends to 1 at s = 0, so delayed terms of the lowest order add their
+    coefficients; if they cancel, the behaviour at 0 is not this leading term and an
+    AnalysisError says so (never a silently wrong boundary)."""
+    num, den = plant.num, plant.den
+    if num.is_zero:
+        raise ModelError("plant: the numerator is zero, there is no loop to analyse")
+    n0, d0 = num.lowest_order, den.lowest_order
+    cn = sum(t.coef for t in num.terms if t.order == n0)
+    cd = sum(t.coef for t in den.terms if t.order == d0)
+    if cn == 0.0 or cd == 0.0:
+        raise AnalysisError(f"plant: the delayed terms of order {n0 if cn == 0.0 else d0:g} cancel at s = 0; "
+                            "its behaviour near s = 0 (the real-root boundary) is not resolved")
+    return float(n0 - d0), float(cn / cd)
+
+
+def real_root_ki(plant: FractionalTF, lam: float, tester: Tester = Tester()) -> float | None:
+    """The real-root (s = 0) boundary ``Ki = value`` for ``Kp + Ki/s^lam`` and tester ``A``, or None.
+
+    With ``G ~ g0 s^a`` near 0, ``1 + C A G = 1 + Kp A G + Ki A g0 s^(a - lam) (1 + o(1))``:
+    a < lam: the Ki term dominates, a closed-loop root passes through s = 0 as Ki changes
+    sign, the boundary is ``Ki = 0`` (a = 0: G(0) finite; a < 0: poles at the origin);
+    a = lam: the controller's s^lam cancels the plant's zero, ``1 + CG -> 1 + Ki A g0``,
+    the boundary is ``Ki = -1 / (A g0)``; a > lam: ``1 + CG -> 1`` for all gains, no
+    root reaches 0 and there is no real-root boundary. A phase tester (phi != 0) has none:
+    ``1 + Ki A e^{-j phi} g0`` has no real zero. Orders within 1e-12 count as equal."""
+    lam = _validate_lam(lam)
+    if tester.phase_deg != 0.0:
+        return None
+    a, g0 = origin_asymptote(plant)
+    if abs(a - lam) <= 1e-12:
+        return -1.0 / (tester.gain_abs * g0)
+    return 0.0 if a < lam else None
+
+
 def _int_arg(name: str, value, lo: int, hi: int, why: str = "") -> int:
     """``value`` as an int in ``[lo, hi]`` (integral floats allowed), else a ModelError naming ``name``."""
     ok = not isinstance(value, bool) and isinstance(value, (int, float, np.integer, np.floating))
@@ -131,9 +169,9 @@ def boundary_curves(plant: FractionalTF, lam: float, tester: Tester = Tester(),
     kp, ki = complex_root_boundary(plant, lam, w, tester)
     ok = np.isfinite(kp) & np.isfinite(ki)
     curves = [BoundaryCurve("complex-root", kp[ok], ki[ok], w[ok])]
-    g0 = plant.dc_gain()
-    if tester.phase_deg == 0.0 and g0 != 0.0:
-        curves.append(BoundaryCurve("real-root", np.array([-np.inf, np.inf]), np.array([0.0, 0.0])))
+    ki_zero = real_root_ki(plant, lam, tester)
+    if ki_zero is not None:
+        curves.append(BoundaryCurve("real-root", np.array([-np.inf, np.inf]), np.array([ki_zero, ki_zero])))
     n0, d0, delay = plant.split_delay()
     if abs(n0.degree - d0.degree) < 1e-12 and delay == 0:
         a_n = sum(t.coef for t in d0.terms if t.order == d0.degree)
@@ -248,7 +286,7 @@ def boundary_distance(curves, plant, lam, tester, kp: float, ki: float) -> float
     best = math.inf
     for c in curves:
         if c.kind == "real-root":
-            best = min(best, abs(ki))
+            best = min(best, abs(ki - float(c.ki[0])))
         elif c.kind == "infinite-root":
             best = min(best, abs(kp - c.kp[0]))
         elif c.kp.size >= 2:
