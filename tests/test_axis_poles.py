@@ -142,3 +142,59 @@ def test_delayed_axis_pole_gain_range_against_pade():
     ref = ref_gain_ranges(N0, D0, n=1500)
     assert same_ranges(ranges, ref, rtol=1e-6), (ranges, ref)
     assert axis_note(margins(L).notes, "pole", [1.0])
+
+
+# ----- fractional orders: FO controllers and FO plants with an axis pole (issue 7, class 3) -----
+
+@st.composite
+def fo_axis_loops(draw):
+    """``(L, w0)``: ``(kp + ki/s^lam) * b / ((s + a)(s^2 + w0^2) s^nu)``, lam in (0, 2) in tenths, nu in {0, 0.5, 1}.
+
+    The division of ``s^2 + w0^2`` out of D0 left a rounding residue as a lowest-order term
+    (with a w0 that is a float root, not exact): a false phase crossover at ``w ~ 1e-15``.
+    """
+    from autotune.models import fopi, loop
+
+    lam = draw(st.integers(min_value=1, max_value=19)) / 10
+    nu = draw(st.sampled_from([0.0, 0.5, 1.0]))
+    w0 = draw(st.sampled_from([0.3, 1.0, 2 ** 0.5, 3.0, 7.0]))
+    a = draw(st.sampled_from([0.5, 1.0, 2.0]))
+    kp, ki = draw(st.sampled_from([0.5, 1.0, 3.0])), draw(st.sampled_from([0.2, 1.0, 4.0]))
+    den = f"(s + {a})*(s^2 + {w0 * w0!r})" + (f"*s^{nu}" if nu else "")
+    return loop(fopi(kp, ki, lam), FractionalTF.parse(f"1/({den})")), w0
+
+
+@settings(max_examples=40, deadline=None)
+@given(fo_axis_loops())
+def test_fo_axis_pole_phase_crossovers_against_grid_and_matignon(case):
+    """Reported phase crossovers = a dense grid's (1e-18 .. 1e4 rad/s, 10^4 per decade, the pole's
+    bracket excluded, brentq-refined); Matignon's RHP count of ``D0 + k N0`` changes across each GM."""
+    from tests.bad_input_cases.axis_poles_fo import grid_phase_crossovers, matignon_rhp
+
+    L, w0 = case
+    m = margins(L, sensitivity=False)
+    ref = grid_phase_crossovers(L, [w0])
+    got = sorted(m.phase_crossovers_rad_s)
+    assert len(got) == len(ref), (L, got, m.gm_abs_all, ref)
+    for x, r in zip(got, sorted(ref)):
+        assert abs(x - r) <= 1e-9 * r, (L, got, ref)
+    for k in m.gm_abs_all:
+        assert matignon_rhp(L, 0.99 * k) != matignon_rhp(L, 1.01 * k), (L, k, m.gm_abs_all)
+    assert axis_note(m.notes, "pole", [w0])
+
+
+def test_two_sided_deflation_leaves_no_residue_term():
+    """``(s^4.5 + s^3.5 + s^2.5 + s^1.5) / (s^2 + w0^2)`` at a w0 two ulps off 1 is ``s^2.5 + s^1.5`` exactly
+    (the forward recurrence gave ``- 8.9e-16 s^0.5`` besides); a genuine low-order term stays."""
+    from autotune.analysis.margins import divide_axis_factor
+    from autotune.models.quasipolynomial import QuasiPolynomial
+
+    w0 = 1.0000000000000004
+    q = QuasiPolynomial.from_terms([(1.0, 4.5), (1.0, 3.5), (1.0, 2.5), (1.0, 1.5)])
+    p = divide_axis_factor(q, w0)
+    assert sorted((t.order, t.coef) for t in p.terms) == [(1.5, 1.0), (2.5, 1.0)], p
+    # (s^2 + 4)(s^2.5 + 3 s^0.5) = s^4.5 + 7 s^2.5 + 12 s^0.5: the 3 s^0.5 is a term, not a residue
+    q = QuasiPolynomial.from_terms([(1.0, 4.5), (7.0, 2.5), (12.0, 0.5)])
+    p = divide_axis_factor(q, 2.0000000000000004)
+    got = {t.order: t.coef for t in p.terms}
+    assert set(got) == {2.5, 0.5} and abs(got[2.5] - 1) <= 1e-15 and abs(got[0.5] - 3) <= 4e-15, p
