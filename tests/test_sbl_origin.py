@@ -112,3 +112,19 @@ def test_cell_picture_agrees_with_exact_test_on_origin_plants(seed):
         assert _pixel_verdict(region, kp, ki) == exact, (str(g), lam, kp, ki)
         checked += 1
     assert checked >= 10
+
+
+def test_biproper_origin_zero_has_both_lines():
+    """G = s/(s+1), PI: Q = (1 + Kp) s + 1 + Ki, stable iff (1 + Kp)(1 + Ki) > 0: the infinite-root
+    line Kp = -1 and the real-root line Ki = -1 (a = lam = 1, g0 = 1) cut four cells, two of them stable."""
+    g = FractionalTF.parse("s/(s + 1)")
+    kinds = {c.kind: c for c in boundary_curves(g, 1.0)}
+    assert kinds["infinite-root"].kp[0] == -1.0 and kinds["real-root"].ki[0] == -1.0
+    region = stability_region(g, 1.0, (-3.0, 2.0), (-3.0, 2.0), resolution=100)
+    rng = np.random.default_rng(7)
+    for kp, ki in rng.uniform(-2.9, 1.9, size=(60, 2)):
+        if min(abs(kp + 1.0), abs(ki + 1.0)) < 0.1:
+            continue
+        want = (1.0 + kp) * (1.0 + ki) > 0
+        assert _stable(g, 1.0, kp, ki) == want
+        assert _pixel_verdict(region, kp, ki) == want, (kp, ki)
