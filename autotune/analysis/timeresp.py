@@ -108,25 +108,48 @@ def grid_note(t_final_s: float, dt_s: float) -> tuple[str, ...]:
 
 @dataclass(frozen=True)
 class _Signals:
-    """Numerators over the common ``s Q(s)`` of the step responses for one input."""
+    """Numerators of the step responses for one input: signal ``x`` is ``x / (s^pow_x Q(s))`` with
+    ``Q = D + N`` of the loop ``L = N/D`` as built (a common factor ``s^k`` of ``C G``'s numerator and
+    denominator cancelled). ``pow_x = 1`` (a step) unless the signal keeps part of that factor in
+    its denominator (a pole of C or G at s = 0 cancelled by a zero of the other: the signal then
+    grows like ``t^(pow_x - 1)``, e.g. u when the integral action cancels the plant's zero)."""
 
     y: QuasiPolynomial
     e: QuasiPolynomial
     u: QuasiPolynomial
     r_value: float
+    pow_y: float = 1.0
+    pow_e: float = 1.0
+    pow_u: float = 1.0
+
+    def power(self, name: str) -> float:
+        return getattr(self, "pow_" + name)
 
 
 def _signals(c_tf: FractionalTF, g: FractionalTF, which: str) -> _Signals:
     nc, dc, ng, dg = c_tf.num, c_tf.den, g.num, g.den
     if which == "setpoint":
-        return _Signals(nc * ng, dc * dg, nc * dg, 1.0)
-    if which == "load":
+        raw = (nc * ng, dc * dg, nc * dg, 1.0)
+    elif which == "load":
         y = ng * dc
-        return _Signals(y, -y, -(nc * ng), 0.0)
-    if which == "output":
+        raw = (y, -y, -(nc * ng), 0.0)
+    elif which == "output":
         d = dc * dg
-        return _Signals(d, -d, -(nc * dg), 0.0)
-    raise ModelError(f"input must be one of {INPUTS}, got {which!r}")
+        raw = (d, -d, -(nc * dg), 0.0)
+    else:
+        raise ModelError(f"input must be one of {INPUTS}, got {which!r}")
+    # the order k that FractionalTF cancels from L = (nc ng) / (dc dg): the signals share dc dg + nc ng
+    # = s^k Q, so each numerator is divided by as much of s^k as it holds, the rest stays as s^-(pow - 1)
+    full_n, full_d = nc * ng, dc * dg
+    k = full_d.lowest_order if full_n.is_zero else min(full_n.lowest_order, full_d.lowest_order)
+    k = max(float(k), 0.0)
+    nums, pows = [], []
+    for num in raw[:3]:
+        j = 0.0 if num.is_zero or k == 0.0 else min(num.lowest_order, k)
+        nums.append(num.shift(order=-j) if j > 0.0 else num)
+        pw = 1.0 + k - j
+        pows.append(float(round(pw)) if abs(pw - round(pw)) < 1e-12 else pw)
+    return _Signals(*nums, raw[3], *pows)
 
 
 def _at0(qp: QuasiPolynomial) -> float:
@@ -207,32 +230,101 @@ def _reference(plant, controller, which, t_final_s, dt_s, n_nodes, signals) -> T
     poles = closed_loop_poles(q)
     q0 = _at0(q)
     out, est = {name: np.full(t.shape, np.nan) for name in ("y", "e", "u")}, 0.0
+    notes = []
     for name in signals:
-        num = getattr(sig, name)
+        num, pw = getattr(sig, name), sig.power(name)
         if q0 == 0.0:
             raise AnalysisError("Q(0) = 0: a closed-loop pole at s = 0; no finite step response")
-        step = _at0(num) / q0
-        res = num(poles.s) / (poles.s * poles.dq) if poles.s.size else np.empty(0)
+        # F = num / (s^pw Q): its pole at s = 0 (order floor(pw), more than a step when a pole of C or G at
+        # s = 0 cancels in L) is taken out exactly, c_n / s^n -> c_n t^(n-1) / (n-1)!; fractional
+        # singular terms s^-(pw - gamma) stay with Talbot (the contour wraps the cut)
+        coefs = _origin_part(num, q, pw)
+        step, higher = coefs[0], coefs[1:]
+        with np.errstate(all="ignore"):
+            s_pw = poles.s if pw == 1.0 else np.exp(pw * np.log(poles.s))
+            res = num(poles.s) / (s_pw * poles.dq) if poles.s.size else np.empty(0)
 
-        def F(s, num=num):
-            return num(s) / (s * q(s))
+        def F(s, num=num, pw=pw, higher=higher):
+            with np.errstate(all="ignore"):
+                v = num(s) / (s * q(s)) if pw == 1.0 else num(s) / (np.exp(pw * np.log(s)) * q(s))
+            for n, c in enumerate(higher, start=2):
+                v = v - c / s**n
+            return v
 
-        vals = invert_with_poles(F, t, poles.s, res, n_nodes, step_value=step)
-        vals[0] = _initial_value(num, q)
+        def poly(x, higher=higher):
+            return sum((c * x ** (n - 1) / math.factorial(n - 1) for n, c in enumerate(higher, start=2)),
+                       np.zeros(np.shape(x)))
+
+        vals = invert_with_poles(F, t, poles.s, res, n_nodes, step_value=step) + poly(t)
+        vals[0] = _initial_value(num, q.shift(order=pw - 1.0) if pw != 1.0 else q)
         out[name] = vals
         # self-check on a subsample: a contour with fewer nodes (more nodes would amplify
         # rounding as e^(2M/5); with M = 32 the rounding floor is ~1e-11)
         sub = t[1:][:: max(len(t) // 50, 1)]
-        other = invert_with_poles(F, sub, poles.s, res, max(n_nodes - 8, 8), step_value=step)
+        other = invert_with_poles(F, sub, poles.s, res, max(n_nodes - 8, 8), step_value=step) + poly(sub)
         est = max(est, float(np.max(np.abs(other - np.interp(sub, t, vals)))))
-    notes = []
+        if pw > 1.0:
+            notes.append(_origin_growth_note(name, pw))
     if poles.approximate_orders:
         notes.append("orders were rounded to find the poles; poles were polished on the exact Q")
     if est > 1e-8:
         notes.append(f"inverse Laplace self-check disagrees by {est:.2g}: treat with care")
+    notes.sort(key=lambda n: not n.startswith(GROWTH_NOTE))   # the growth note first (metrics look for it)
     r = np.full(t.shape, sig.r_value)
     return TimeResponse(t, r, out["y"], out["u"], out["e"], which, "reference (Talbot, poles subtracted)",
                         None, est, tuple(notes))
+
+
+#: at most this many exponents in the expansion of ``num / Q`` at s = 0 (the pole there is taken out
+#: exactly); counted before the coefficients are computed
+MAX_ORIGIN_TERMS = 4000
+
+
+def _origin_part(num: QuasiPolynomial, q: QuasiPolynomial, pw: float) -> list[float]:
+    """``[c_1, ..., c_n]`` (n = floor(pw)): the coefficients of ``s^-m`` in ``num / (s^pw Q)`` at s = 0
+    (delay-free, ``Q(0) != 0``), from the generalized power series of ``num / Q``: the coefficient of
+    ``s^(pw - m)``. ``pw = 1``: the step ``num(0)/Q(0)``. The series' exponents are the sums of num's
+    orders and Q's positive orders below ``pw - 1``; more than ``MAX_ORIGIN_TERMS`` is refused."""
+    n_max = int(math.floor(pw + 1e-12))
+    q0 = _at0(q)
+    if pw == 1.0:
+        return [_at0(num) / q0]
+    top = pw - 1.0 + 1e-9
+    steps = sorted({t.order for t in q.terms if t.order > 0.0})
+    key = lambda x: round(x, 9)   # noqa: E731 - exponents equal to 1e-9 are one exponent
+    exps = {0.0: 0.0}
+    frontier = [0.0]
+    while frontier:
+        nxt = []
+        for e in frontier:
+            for b in steps:
+                x = e + b
+                if x <= top and key(x) not in exps:
+                    exps[key(x)] = x
+                    nxt.append(x)
+                    if len(exps) > MAX_ORIGIN_TERMS:
+                        raise AnalysisError(
+                            f"the step response's pole at s = 0 (order {pw:g}, a pole of C or G at s = 0 cancelled "
+                            f"in L) needs more than {MAX_ORIGIN_TERMS} terms of Q's expansion there (orders down "
+                            f"to {steps[0]:g}); use method='stepping'")
+        frontier = nxt
+    inv = {}   # the series of 1/Q: S_0 = 1/q0, S_x = -(1/q0) sum_b q_b S_(x - b)
+    qb = [(t.order, t.coef) for t in q.terms if t.order > 0.0]
+    for x in sorted(exps.values()):
+        if x == 0.0:
+            inv[0.0] = 1.0 / q0
+            continue
+        inv[key(x)] = -sum(c * inv.get(key(x - b), 0.0) for b, c in qb if x - b > -1e-9) / q0
+    out = []
+    for m in range(1, n_max + 1):
+        x = pw - m
+        out.append(sum(t.coef * inv.get(key(x - t.order), 0.0) for t in num.terms if x - t.order > -1e-9))
+    return out
+
+
+def _origin_growth_note(name: str, pw: float) -> str:
+    return (f"{GROWTH_NOTE}: {name} ~ t^{pw - 1:.6g} (a pole of C or G at s = 0 cancels a zero of the other "
+            "in L = C G: the loop is internally unstable)")
 
 
 #: a kink ``(t - j tau)^beta`` left inside the de Hoog rest must be at least this smooth (measured
@@ -306,8 +398,16 @@ def _reference_delayed(loop: FractionalTF, q: QuasiPolynomial, sig: _Signals, wh
     ol_stable = bool(np.all(open_loop.real <= 0.0))
     out = {name: np.full(t.shape, np.nan) for name in ("y", "e", "u")}
     est, n_terms_used, rest_used, subtracted = 0.0, 0, False, False
+    n0_1, d_1, q_1 = n0, d, q
+    growth = []
     for name in signals:
-        num = getattr(sig, name)
+        num, pw = getattr(sig, name), sig.power(name)
+        # num / (s^pw Q) = num / (s Q') with Q' = s^(pw - 1) Q = D' + N0' z (D', N0' shifted alike): the
+        # method of steps below is unchanged (L = N0'/D'), each term carries the pole at s = 0
+        n0, d, q = (n0_1, d_1, q_1) if pw == 1.0 else (x.shift(order=pw - 1.0) for x in (n0_1, d_1, q_1))
+        if pw > 1.0 and abs(sum(term.coef for term in num.terms if term.order == 0.0)) > \
+                1e-12 * sum(abs(term.coef) for term in num.terms if term.order == 0.0):
+            growth.append(_origin_growth_note(name, pw))
         a0 = _undelayed(num)
         a1 = QuasiPolynomial(tuple(term for term in num.terms if term.delay_s > 0)).shift(delay_s=-tau)
         if any(term.delay_s > 0 for term in a1.terms):
@@ -408,7 +508,7 @@ def _reference_delayed(loop: FractionalTF, q: QuasiPolynomial, sig: _Signals, wh
     if not all(np.all(np.isfinite(out[name])) for name in signals):
         raise AnalysisError("the reference inversion with dead time overflowed; use method='stepping'")
     r = np.full(t.shape, sig.r_value)
-    notes = [f"dead time: method of steps, {n_terms_used} delayed term(s) inverted delay-free"
+    notes = growth + [f"dead time: method of steps, {n_terms_used} delayed term(s) inverted delay-free"
              + ("; the smooth rest by de Hoog" if rest_used else "; the sum is finite on this horizon (exact)")]
     if subtracted:
         notes.append("open-loop poles outside the Talbot contour were subtracted exactly")
