@@ -332,10 +332,11 @@ def _stable_point_scan(plant, lam: float, box) -> tuple[FOPID | None, int]:
             kp, ki = np.asarray(c.kp, float), np.asarray(c.ki, float)
             ok = np.isfinite(kp[:-1]) & np.isfinite(kp[1:]) & np.isfinite(ki[:-1]) & np.isfinite(ki[1:])
             segs.append((kp[:-1][ok], kp[1:][ok], ki[:-1][ok], ki[1:][ok]))
-    real_root = any(c.kind == "real-root" for c in curves)
+    # real-root lines Ki = const: Ki = 0, or shifted when the plant's zeros at 0 cancel s^lam (sbl.real_root_ki)
+    real_ki = [float(c.ki[0]) for c in curves if c.kind == "real-root" and len(c.ki) and i0 < float(c.ki[0]) < i1]
     tests = 0
     for x in _scan_lines(curves, k0, k1, i0, i1):
-        ys = [i0, i1] + ([0.0] if real_root and i0 < 0.0 < i1 else [])
+        ys = [i0, i1] + real_ki
         for a, b, ya, yb in segs:
             hit = (a - x) * (b - x) <= 0
             hit &= a != b

@@ -345,3 +345,19 @@ def test_reported_feasible_designs_pass_an_independent_check(order, t1, t2, k, g
     assert gm_ind >= gm - 1e-3 and pm_ind >= pm - 1e-3, (expr, kp, ki, gm_ind, pm_ind)
     ev = r.certificate
     assert ev.values["pm_deg"] == pytest.approx(pm_ind, abs=1e-3) or (math.isinf(pm_ind) and math.isinf(ev.values["pm_deg"]))
+
+
+def test_stable_point_scan_splits_at_a_shifted_real_root_line():
+    """G = s/(s^2 + s + 0.5): the PI loop is stable iff Kp > -1 and Ki > -0.5 (Q = s^2 + (1+Kp) s + 0.5 + Ki),
+    so the s = 0 boundary is Ki = -0.5, not Ki = 0; a box below Ki = 0 still holds stable designs."""
+    import numpy as np
+
+    from autotune.models import FractionalTF
+    from autotune.tune import _stable_point_scan
+
+    g = FractionalTF.from_terms([(1.0, 1)], [(1.0, 2), (1.0, 1), (0.5, 0)])
+    found, tests = _stable_point_scan(g, 1.0, ((0.0, 2.0), (-3.0, -0.4)))
+    assert found is not None and tests <= 10
+    assert found.ki > -0.5 and found.kp > -1.0
+    assert np.all(np.roots([1.0, 1.0 + found.kp, 0.5 + found.ki]).real < 0)
+    assert _stable_point_scan(g, 1.0, ((0.0, 2.0), (-3.0, -0.6)))[0] is None  # none below the line
