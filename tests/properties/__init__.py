@@ -105,8 +105,6 @@ def has_zero_at_origin(case) -> bool:
 
 def known_class(case, where: str = "margins") -> str | None:
     """The issue 7 class (or new defect, reported) an example belongs to while it still fails."""
-    if where == "sbl" and has_zero_at_origin(case):
-        return "new (reported): SBL misses the real-root boundary when G(0) = 0"
     if where == "reference" and has_zero_at_origin(case):
         return "new (reported): reference_response wrong when G(0) = 0 (s cancelled in L, not in the signals)"
     return None

@@ -24,9 +24,6 @@ from tests.properties import n_examples, tally, tally_excluded
 from tests.strategies import LoopCase, loop_cases
 from tests.test_bad_input import run_limited
 
-CLASS1 = ("issue 7 class 1 (and hostile scaling): (|c_a|/|c_b|)^(1/(b - a)) overflows in "
-          "analysis.frequency.break_frequencies (near-coincident orders, or coefficients 1e60 apart): a raw "
-          "OverflowError from stability_region")
 CLASS12 = "issue 7 classes 1/2: degree 60-100 plants run past 30 s (margins / stability / stability_region)"
 TIMEOUT_S = 30.0
 MEMORY_MB = 1500
@@ -90,19 +87,16 @@ def test_exact_routines_are_bounded_on_hostile_loops(hc):
     except AutotuneError:
         return  # the model refuses it with a typed error: bounded
     status, detail = run_limited(_run_all(case), TIMEOUT_S, MEMORY_MB)
-    if status == "fail" and "OverflowError" in detail and "break_frequencies" in detail:
-        tally_excluded(CLASS1)  # the mechanism, whichever input reaches it
-        return
     assert status == "ok", (how, case, status, detail)
 
 
-@pytest.mark.xfail(strict=False, reason=CLASS1)
 @settings(phases=[Phase.explicit])
 @given(hostile_cases())
 @example(("near_coincident_plant", LoopCase("rational", num=((1.0, 0.0),), den=((1.0, 1.0), (1.0, 0.0), (2.0, 0.999999)),
                                              delay_s=0.0, kp=1.0, ki=1.0, lam=1.0)))
-def test_known_class1_near_coincident_plant_orders(hc):
-    """1/(s + 2 s^0.999999 + 1): stability_region raises OverflowError (34, 'Numerical result out of range')."""
+def test_class1_near_coincident_plant_orders_regression(hc):
+    """1/(s + 2 s^0.999999 + 1): stability_region raised OverflowError (34, 'Numerical result out of range')
+    in frequency.break_frequencies (fixed: breaks in log w)."""
     status, detail = run_limited(_run_all(hc[1]), TIMEOUT_S, MEMORY_MB)
     assert status == "ok", detail
 

@@ -18,7 +18,6 @@ from autotune.analysis.sbl import boundary_curves, stability_region
 from autotune.analysis.stability import closed_loop_stability
 from autotune.errors import AnalysisError, AutotuneError, ModelError
 from autotune.models import FOPID, loop
-import pytest
 from hypothesis import Phase, example
 
 from tests.properties import known_class, n_examples, tally, tally_excluded, tally_filtered
@@ -99,14 +98,12 @@ def test_interior_points_of_cells_have_the_cells_label(case, data):
             assert v.stable, ("an interior point of a stable cell is unstable", case, (kp, ki), cell, v)
 
 
-@pytest.mark.xfail(strict=False, reason="new defect (reported to the lead): with G(0) = 0 the real-root boundary "
-                   "(here Ki = -0.5) is not drawn, so one cell holds stable and unstable points")
 @settings(phases=[Phase.explicit])
 @given(loop_cases(), st.data())
 @example(LoopCase("rational", num=((1.0, 1.0),), den=((1.0, 2.0), (1.0, 1.0), (0.5, 0.0)), delay_s=0.0, kp=1.0,
                   ki=1.0, lam=1.0), st.data())
-def test_known_zero_at_origin_sbl(case, data):
-    """G = s/(s^2 + s + 0.5), PI: stable iff Kp > -1 and Ki > -0.5; the region over [-1, 3]^2 has one cell."""
+def test_zero_at_origin_sbl_regression(case, data):
+    """G = s/(s^2 + s + 0.5), PI: stable iff Kp > -1 and Ki > -0.5; the region over [-1, 3]^2 had one cell."""
     region = stability_region(case.plant, 1.0, (-1.0, 3.0), (-1.0, 3.0), resolution=60)
     v = closed_loop_stability(loop(FOPID(1.0, -0.9, 1.0), case.plant))
     cell = region.cells[region.labels[2, 30]]  # Ki ~ -0.86
