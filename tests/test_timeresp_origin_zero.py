@@ -17,7 +17,8 @@ import pytest
 
 from autotune.analysis.metrics import ise_parseval, response_metrics
 from autotune.analysis.simulate import simulate
-from autotune.analysis.timeresp import GROWTH_NOTE, _origin_part, _signals, reference_response
+from autotune.analysis.invlap import origin_part as _origin_part
+from autotune.analysis.timeresp import GROWTH_NOTE, _signals, reference_response
 from autotune.errors import AnalysisError
 from autotune.models import FractionalTF, fopi, pi
 from autotune.models.quasipolynomial import QuasiPolynomial

@@ -5,17 +5,21 @@ Fixed Talbot contour (Abate & Valko 2004): for each t, ``r = 2M/(5t)``,
 wraps around the negative real axis, so the branch cut of ``s**a`` (principal
 branch) lies inside it. A closed-loop pole that the contour does not enclose would
 make the answer wrong; instead of hoping, every known pole p is subtracted as
-``res / (s - p)`` before inversion and added back exactly as ``res * e^(p t)``.
+``res / (s - p)`` before inversion and added back exactly as ``res * e^(p t)``; a pole at s = 0
+of higher order (:func:`origin_part`) as ``c_n / s^n``, added back as ``c_n t^(n-1) / (n-1)!``.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
 from autotune.errors import AnalysisError
+
+if TYPE_CHECKING:
+    from autotune.models.quasipolynomial import QuasiPolynomial
 
 
 def talbot(F: Callable[[np.ndarray], np.ndarray], t_s, n_nodes: int = 32, chunk: int = 2048) -> np.ndarray:
@@ -145,3 +149,50 @@ def _de_hoog_window(F, t: np.ndarray, T: float, gamma: float, M: int) -> np.ndar
     brem = (1 + (d[2 * M - 1] - d[2 * M]) * z) / 2   # the improved remainder
     rem = -brem * (1 - np.sqrt(1 + d[2 * M] * z / brem**2))
     return np.exp(gamma * t) / T * np.real((A1 + rem * A0) / (B1 + rem * B0))
+
+
+#: at most this many exponents in the expansion of ``num / Q`` at s = 0 (the pole there is taken out
+#: exactly); counted before the coefficients are computed
+MAX_ORIGIN_TERMS = 4000
+
+
+def origin_part(num: QuasiPolynomial, q: QuasiPolynomial, pw: float) -> list[float]:
+    """``[c_1, ..., c_n]`` (n = floor(pw)): the coefficients of ``s^-m`` in ``num / (s^pw Q)`` at s = 0
+    (delay-free, ``Q(0) != 0``), from the generalized power series of ``num / Q``: the coefficient of
+    ``s^(pw - m)``. ``pw = 1``: the step ``num(0)/Q(0)``. The series' exponents are the sums of num's
+    orders and Q's positive orders below ``pw - 1``; more than ``MAX_ORIGIN_TERMS`` is refused."""
+    n_max = int(math.floor(pw + 1e-12))
+    q0 = sum(t.coef for t in q.terms if t.order == 0.0)
+    if pw == 1.0:
+        return [sum(t.coef for t in num.terms if t.order == 0.0) / q0]
+    top = pw - 1.0 + 1e-9
+    steps = sorted({t.order for t in q.terms if t.order > 0.0})
+    key = lambda x: round(x, 9)   # noqa: E731 - exponents equal to 1e-9 are one exponent
+    exps = {0.0: 0.0}
+    frontier = [0.0]
+    while frontier:
+        nxt = []
+        for e in frontier:
+            for b in steps:
+                x = e + b
+                if x <= top and key(x) not in exps:
+                    exps[key(x)] = x
+                    nxt.append(x)
+                    if len(exps) > MAX_ORIGIN_TERMS:
+                        raise AnalysisError(
+                            f"the step response's pole at s = 0 (order {pw:g}, a pole of C or G at s = 0 cancelled "
+                            f"in L) needs more than {MAX_ORIGIN_TERMS} terms of Q's expansion there (orders down "
+                            f"to {steps[0]:g}); use method='stepping'")
+        frontier = nxt
+    inv = {}   # the series of 1/Q: S_0 = 1/q0, S_x = -(1/q0) sum_b q_b S_(x - b)
+    qb = [(t.order, t.coef) for t in q.terms if t.order > 0.0]
+    for x in sorted(exps.values()):
+        if x == 0.0:
+            inv[0.0] = 1.0 / q0
+            continue
+        inv[key(x)] = -sum(c * inv.get(key(x - b), 0.0) for b, c in qb if x - b > -1e-9) / q0
+    out = []
+    for m in range(1, n_max + 1):
+        x = pw - m
+        out.append(sum(t.coef * inv.get(key(x - t.order), 0.0) for t in num.terms if x - t.order > -1e-9))
+    return out

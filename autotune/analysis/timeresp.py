@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from autotune.analysis.invlap import de_hoog, invert_with_poles, talbot_encloses, talbot_nodes
+from autotune.analysis.invlap import de_hoog, invert_with_poles, origin_part, talbot_encloses, talbot_nodes
 from autotune.analysis.poles import closed_loop_poles, dq_ds
 from autotune.errors import AnalysisError, ModelError
 from autotune.models.controllers import FOPID
@@ -238,7 +238,7 @@ def _reference(plant, controller, which, t_final_s, dt_s, n_nodes, signals) -> T
         # F = num / (s^pw Q): its pole at s = 0 (order floor(pw), more than a step when a pole of C or G at
         # s = 0 cancels in L) is taken out exactly, c_n / s^n -> c_n t^(n-1) / (n-1)!; fractional
         # singular terms s^-(pw - gamma) stay with Talbot (the contour wraps the cut)
-        coefs = _origin_part(num, q, pw)
+        coefs = origin_part(num, q, pw)
         step, higher = coefs[0], coefs[1:]
         with np.errstate(all="ignore"):
             s_pw = poles.s if pw == 1.0 else np.exp(pw * np.log(poles.s))
@@ -273,53 +273,6 @@ def _reference(plant, controller, which, t_final_s, dt_s, n_nodes, signals) -> T
     r = np.full(t.shape, sig.r_value)
     return TimeResponse(t, r, out["y"], out["u"], out["e"], which, "reference (Talbot, poles subtracted)",
                         None, est, tuple(notes))
-
-
-#: at most this many exponents in the expansion of ``num / Q`` at s = 0 (the pole there is taken out
-#: exactly); counted before the coefficients are computed
-MAX_ORIGIN_TERMS = 4000
-
-
-def _origin_part(num: QuasiPolynomial, q: QuasiPolynomial, pw: float) -> list[float]:
-    """``[c_1, ..., c_n]`` (n = floor(pw)): the coefficients of ``s^-m`` in ``num / (s^pw Q)`` at s = 0
-    (delay-free, ``Q(0) != 0``), from the generalized power series of ``num / Q``: the coefficient of
-    ``s^(pw - m)``. ``pw = 1``: the step ``num(0)/Q(0)``. The series' exponents are the sums of num's
-    orders and Q's positive orders below ``pw - 1``; more than ``MAX_ORIGIN_TERMS`` is refused."""
-    n_max = int(math.floor(pw + 1e-12))
-    q0 = _at0(q)
-    if pw == 1.0:
-        return [_at0(num) / q0]
-    top = pw - 1.0 + 1e-9
-    steps = sorted({t.order for t in q.terms if t.order > 0.0})
-    key = lambda x: round(x, 9)   # noqa: E731 - exponents equal to 1e-9 are one exponent
-    exps = {0.0: 0.0}
-    frontier = [0.0]
-    while frontier:
-        nxt = []
-        for e in frontier:
-            for b in steps:
-                x = e + b
-                if x <= top and key(x) not in exps:
-                    exps[key(x)] = x
-                    nxt.append(x)
-                    if len(exps) > MAX_ORIGIN_TERMS:
-                        raise AnalysisError(
-                            f"the step response's pole at s = 0 (order {pw:g}, a pole of C or G at s = 0 cancelled "
-                            f"in L) needs more than {MAX_ORIGIN_TERMS} terms of Q's expansion there (orders down "
-                            f"to {steps[0]:g}); use method='stepping'")
-        frontier = nxt
-    inv = {}   # the series of 1/Q: S_0 = 1/q0, S_x = -(1/q0) sum_b q_b S_(x - b)
-    qb = [(t.order, t.coef) for t in q.terms if t.order > 0.0]
-    for x in sorted(exps.values()):
-        if x == 0.0:
-            inv[0.0] = 1.0 / q0
-            continue
-        inv[key(x)] = -sum(c * inv.get(key(x - b), 0.0) for b, c in qb if x - b > -1e-9) / q0
-    out = []
-    for m in range(1, n_max + 1):
-        x = pw - m
-        out.append(sum(t.coef * inv.get(key(x - t.order), 0.0) for t in num.terms if x - t.order > -1e-9))
-    return out
 
 
 def _origin_growth_note(name: str, pw: float) -> str:

@@ -13,7 +13,6 @@ Every case failed on the code before the fix (commit 8eabfd2). Right answers:
 
 from __future__ import annotations
 
-import math
 import tempfile
 from pathlib import Path
 
