@@ -13,7 +13,9 @@ For a block with ramp response R(t) and step response S(t), a signal given by it
 - An integer-order plant (with dead time) is exact: its kernels are ``C Phi^m z`` from
   matrix exponentials, so the stiff -1333 rad/s mode of the seed plant costs nothing.
 - The only error is the linear interpolation of e and u: second order in h for smooth
-  signals; ``min(2, 1 + lam)`` when the controller's ``t^lam`` start dominates (lam < 1).
+  signals; ``min(2, 1 + lam)`` when the controller's ``t^lam`` start dominates (lam < 1), and
+  ``min(2, 2 lam)`` on a biproper loop (direct feedthrough: e jumps at t = 0 and carries a
+  ``t^lam`` term from the start; observed 0.56, 0.99, 1.40 for lam = 0.3, 0.5, 0.7 on G = 1).
 - Fractional-order plants get their kernels from the exact inverse Laplace transform
   (:mod:`autotune.analysis.fo_kernels`).
 - Linear loop: the convolution equations form a lower-triangular Toeplitz system,

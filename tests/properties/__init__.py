@@ -84,27 +84,25 @@ def limited(timeout_s: float, memory_mb: int):
 
 # ----- known open defect classes of issue 7 (excluded from the main properties, tested apart) ---
 
-def has_axis_pole(case) -> bool:
-    """The plant has a pole on the imaginary axis other than s = 0 (a factor s^2 + w0^2)."""
+def _has_axis_root(terms) -> bool:
     import numpy as np
 
-    if not all(float(a).is_integer() for _, a in case.den):
+    if not all(float(a).is_integer() for _, a in terms):
         return False
-    deg = int(max(a for _, a in case.den))
+    deg = int(max(a for _, a in terms))
     c = np.zeros(deg + 1)
-    for v, a in case.den:
+    for v, a in terms:
         c[deg - int(a)] += v
     r = np.roots(c)
     return bool(np.any((np.abs(r.real) <= 1e-9 * np.abs(r)) & (np.abs(r.imag) > 1e-9)))
 
 
-def has_zero_at_origin(case) -> bool:
-    """The plant numerator vanishes at s = 0 (no order-0 term): G(0) = 0."""
-    return not any(a == 0.0 and v != 0.0 for v, a in case.num)
+def has_axis_pole(case) -> bool:
+    """The plant has a pole on the imaginary axis other than s = 0 (a factor s^2 + w0^2)."""
+    return _has_axis_root(case.den)
 
 
-def known_class(case, where: str = "margins") -> str | None:
-    """The issue 7 class (or new defect, reported) an example belongs to while it still fails."""
-    if where == "reference" and has_zero_at_origin(case):
-        return "new (reported): reference_response wrong when G(0) = 0 (s cancelled in L, not in the signals)"
-    return None
+def has_axis_zero(case) -> bool:
+    """The plant has a zero on the imaginary axis other than s = 0."""
+    return _has_axis_root(case.num)
+

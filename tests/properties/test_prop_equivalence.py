@@ -30,7 +30,8 @@ from autotune.models import FOPID
 import pytest
 from hypothesis import Phase, example
 
-from tests.properties import has_axis_pole, known_class, n_examples, tally, tally_excluded, tally_filtered
+from tests.properties import (has_axis_pole, has_axis_zero, n_examples, tally, tally_excluded,
+                              tally_filtered)
 from tests.properties import _reference as ref
 from tests.strategies import LoopCase, loop_cases
 
@@ -74,19 +75,18 @@ def test_lam_one_fopi_equals_the_integer_pi(case):
     assert v.rhp_poles == rhp and v.stable == (rhp == 0), (case, v, rhp)
     if not v.stable or case.kind == "high_degree":
         return
-    why = known_class(case, "reference")
-    if why:
-        tally_excluded(why)
-        return
-    # ISE of e = 1/(s (1 + L)) = D/Q (Q = s D_g + (kp s + ki) N_g) by the Lyapunov equation
     p = case.plant
-    dg, ng = _dense(p.den), _dense(p.num)
-    q = np.polyadd(np.polymul(dg, [1.0, 0.0]), np.polymul(ng, [case.kp, case.ki]))
-    e_ss = control.tf2ss(control.tf(np.polymul(dg, [1.0]), q))
-    x = solve_continuous_lyapunov(e_ss.A, -e_ss.B @ e_ss.B.T)
-    ise_lyap = float((e_ss.C @ x @ e_ss.C.T)[0, 0]) + 0.0
     ise = ise_parseval(p, case.controller)
-    assert abs(ise - ise_lyap) <= 1e-7 * abs(ise_lyap), (case, ise, ise_lyap)
+    if p.num.lowest_order > 0:  # G(0) = 0 (after its own s^k cancel): the PI's integrator cancels that zero, e settles off 0
+        assert ise == math.inf, (case, ise)
+    else:
+        # ISE of e = 1/(s (1 + L)) = D/Q (Q = s D_g + (kp s + ki) N_g) by the Lyapunov equation
+        dg, ng = _dense(p.den), _dense(p.num)
+        q = np.polyadd(np.polymul(dg, [1.0, 0.0]), np.polymul(ng, [case.kp, case.ki]))
+        e_ss = control.tf2ss(control.tf(np.polymul(dg, [1.0]), q))
+        x = solve_continuous_lyapunov(e_ss.A, -e_ss.B @ e_ss.B.T)
+        ise_lyap = float((e_ss.C @ x @ e_ss.C.T)[0, 0]) + 0.0
+        assert abs(ise - ise_lyap) <= 1e-7 * abs(ise_lyap), (case, ise, ise_lyap)
     # the step response against python-control
     r = reference_response(p, case.controller, "setpoint", 5.0, 1e-2, signals=("y",))
     sys = control.feedback(_control_tf(case))
@@ -111,7 +111,8 @@ def _apart(ws, rel=1e-6):
 def test_integer_margins_equal_python_control(case):
     tally()
     case = _pi(case)
-    if has_axis_pole(case):  # python-control reports the axis pole as a phase crossover (issue 7): no reference
+    if has_axis_pole(case) or has_axis_zero(case):  # python-control lists axis poles (issue 7) and axis zeros
+        # (L = 0 there, a crossing only in the limit k -> inf) as phase crossovers: no reference
         tally_filtered()
         return
     L = case.loop
@@ -164,8 +165,7 @@ def test_stepping_converges_to_the_reference_at_its_stated_order(case):
     if fastest * h > 0.5 or slowest < 0.05:  # outside the asymptotic regime of h, or not settled in 10 s
         tally_filtered()
         return
-    why = known_class(case, "reference") or (FO_PLANT_ORDER if not all(float(a).is_integer() for _, a in case.den)
-                                             else None)
+    why = FO_PLANT_ORDER if not all(float(a).is_integer() for _, a in case.den) else None
     if why:
         tally_excluded(why)
         return
@@ -182,18 +182,17 @@ def test_stepping_converges_to_the_reference_at_its_stated_order(case):
     if errs[-1] < 1e-8:  # at the reference's accuracy: no order to observe
         tally_filtered()
         return
-    stated = 2.0 if c.lam == 1.0 else min(2.0, 1.0 + c.lam)
+    biproper = g.num.degree == g.den.degree  # e jumps at 0 and carries t^lam: stepping.py states min(2, 2 lam)
+    stated = 2.0 if c.lam == 1.0 else (min(2.0, 2.0 * c.lam) if biproper else min(2.0, 1.0 + c.lam))
     order = math.log2(errs[1] / errs[2])
     assert order >= stated - 0.15, (case, errs, order, stated)
 
 
-@pytest.mark.xfail(strict=False, reason="new defect (reported to the lead): reference_response with G(0) = 0: the "
-                   "loop cancels s but the signal numerators do not, y is off by the final value")
 @settings(phases=[Phase.explicit])
 @given(loop_cases())
 @example(LoopCase("rational", num=((1.0, 1.0),), den=((1.0, 2.0), (1.0, 1.0), (1.0, 0.0)), delay_s=0.0, kp=1.0,
                   ki=1.0, lam=1.0))
-def test_known_zero_at_origin_reference_response(case):
+def test_zero_at_origin_reference_response_regression(case):
     """G = s/(s^2 + s + 1), PI 1 + 1/s: y -> 1/2; python-control and stepping agree, the reference gives ~0."""
     r = reference_response(case.plant, case.controller, "setpoint", 10.0, 1e-2, signals=("y",))
     y = control.forced_response(control.feedback(_control_tf(case)), r.t_s, np.ones_like(r.t_s)).outputs

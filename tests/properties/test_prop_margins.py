@@ -22,7 +22,7 @@ from autotune.analysis.margins import margins
 from autotune.analysis.stability import closed_loop_stability
 from autotune.errors import AutotuneError
 from autotune.models import FractionalTF
-from tests.properties import known_class, n_examples, tally, tally_excluded, tally_filtered
+from tests.properties import n_examples, tally, tally_filtered
 from tests.properties import _reference as ref
 from tests.strategies import LoopCase, loop_cases
 
@@ -33,10 +33,6 @@ ON_AXIS_TOL = 1e-8  # |1 + k L| at a reported crossing (|k L| = 1 there)
 def _analyse(case, sensitivity=False):
     """(L, margins) or None when the analysis refuses with a typed error (counted as filtered)."""
     L = case.loop
-    why = known_class(case)
-    if why:
-        tally_excluded(why)
-        return None
     try:
         return L, margins(L, sensitivity=sensitivity)
     except AutotuneError:

@@ -20,7 +20,7 @@ from autotune.errors import AnalysisError, AutotuneError, ModelError
 from autotune.models import FOPID, loop
 from hypothesis import Phase, example
 
-from tests.properties import known_class, n_examples, tally, tally_excluded, tally_filtered
+from tests.properties import n_examples, tally, tally_filtered
 from tests.strategies import LoopCase, loop_cases
 
 KINDS = ("rational", "rational_delay", "fo_commensurate", "fo_noncommensurate", "unstable", "integrator")
@@ -30,10 +30,6 @@ KINDS = ("rational", "rational_delay", "fo_commensurate", "fo_noncommensurate", 
 @given(loop_cases(kinds=KINDS), st.data())
 def test_boundary_points_are_marginally_stable(case, data):
     tally()
-    why = known_class(case, "sbl")
-    if why:
-        tally_excluded(why)
-        return
     plant, lam = case.plant, case.lam
     try:
         curves = boundary_curves(plant, lam)
@@ -44,6 +40,9 @@ def test_boundary_points_are_marginally_stable(case, data):
     if cr.kp.size == 0:
         tally_filtered()
         return
+    if np.ptp(cr.kp) <= 1e-9 * (1 + np.max(np.abs(cr.kp))) and np.ptp(cr.ki) <= 1e-9 * (1 + np.max(np.abs(cr.ki))):
+        tally_filtered()  # the curve collapses to one point where 1 + L vanishes identically (G = s/(s+1): (-1, -1))
+        return
     idx = data.draw(st.lists(st.integers(0, cr.kp.size - 1), min_size=1, max_size=4, unique=True))
     for i in idx:
         kp, ki, w = float(cr.kp[i]), float(cr.ki[i]), float(cr.w_rad_s[i])
@@ -52,6 +51,9 @@ def test_boundary_points_are_marginally_stable(case, data):
         size = 1.0 + abs(kp * g) + abs(ki * g / jl)
         assert abs(1 + (kp + ki / jl) * g) <= 1e-9 * size, (case, kp, ki, w)
         if not (abs(kp) < 1e8 and abs(ki) < 1e8):
+            continue
+        if abs(ki) < 1e-8 * max(1.0, abs(kp)):  # the curve's end at the corner (-1/G(0), 0): the pole is within
+            tally_filtered()                   # rounding of the branch point s = 0 (w ~ 4e-6 rad/s, Ki ~ 2e-10)
             continue
         try:
             v = closed_loop_stability(loop(FOPID(kp, ki, lam), plant))
@@ -64,10 +66,6 @@ def test_boundary_points_are_marginally_stable(case, data):
 @given(loop_cases(kinds=KINDS), st.data())
 def test_interior_points_of_cells_have_the_cells_label(case, data):
     tally()
-    why = known_class(case, "sbl")
-    if why:
-        tally_excluded(why)
-        return
     plant, lam = case.plant, case.lam
     kp0, ki0 = case.kp, case.ki
     n = 60

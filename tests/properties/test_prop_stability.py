@@ -11,7 +11,6 @@ Loops within a relative 1e-6 (np.roots, Matignon) or 1e-2 (Pade) of marginal are
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 from hypothesis import given, settings

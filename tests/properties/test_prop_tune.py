@@ -26,7 +26,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import quad
 
-from autotune.analysis.metrics import peak_abs
+from autotune.analysis.metrics import metric_step_s, peak_abs
 from autotune.analysis.simulate import simulate
 from autotune.analysis.stability import characteristic, closed_loop_stability, matignon
 from autotune.analysis.timeresp import reference_response
@@ -149,6 +149,7 @@ def test_every_feasible_design_passes_an_independent_check(case, spec):
         gm = pm = ms = None
     tol = 1e-6
     horizon = p.horizon_s
+    h = metric_step_s(p.plant, c, horizon, 1e-3)  # the step the certificate used: fast loops need a finer one
     resp_ref = resp_step = None
     for metric, op, bound in cons:
         if metric == "gm_db" and gm is not None:
@@ -159,9 +160,9 @@ def test_every_feasible_design_passes_an_independent_check(case, spec):
             assert ms <= bound * (1 + tol), (case, spec, c, "ms", ms)
         elif metric in ("u_peak_setpoint", "overshoot_pct"):
             if resp_ref is None:
-                resp_step = simulate(p.plant, c, "setpoint", horizon, 1e-3, "stepping")
+                resp_step = simulate(p.plant, c, "setpoint", horizon, h, "stepping")
                 try:
-                    resp_ref = reference_response(p.plant, c, "setpoint", horizon, 1e-3)
+                    resp_ref = reference_response(p.plant, c, "setpoint", horizon, h)
                 except AutotuneError:
                     resp_ref = False
             for resp, rtol in ((resp_ref, 1e-6), (resp_step, 1e-4)):
@@ -179,13 +180,14 @@ def test_every_feasible_design_passes_an_independent_check(case, spec):
     assert abs(r.objective - ise) <= 1e-6 * ise, (case, spec, c, r.objective, ise)
     if case.delay_s == 0:
         try:
-            e = reference_response(p.plant, c, "setpoint", horizon, 1e-3, signals=("e",)).e
+            e = reference_response(p.plant, c, "setpoint", horizon, h, signals=("e",)).e
         except AutotuneError:
             tally_filtered()
             return
         # trapezoid at h and 2h, Richardson-extrapolated (a fast loop's e^2 is convex: the trapezoid overestimates)
-        i_h = float(np.sum(0.5 * (e[1:] ** 2 + e[:-1] ** 2)) * 1e-3)
+        e = e[: (len(e) - 1) // 2 * 2 + 1]  # an even number of steps, so that e[::2] spans the same time
+        i_h = float(np.sum(0.5 * (e[1:] ** 2 + e[:-1] ** 2)) * h)
         e2 = e[::2]
-        i_2h = float(np.sum(0.5 * (e2[1:] ** 2 + e2[:-1] ** 2)) * 2e-3)
+        i_2h = float(np.sum(0.5 * (e2[1:] ** 2 + e2[:-1] ** 2)) * 2 * h)
         ise_t = (4 * i_h - i_2h) / 3
         assert ise_t <= ise * (1 + 1e-5), (case, spec, c, "time ISE over the horizon above Parseval", ise_t, ise)
