@@ -267,6 +267,10 @@ def metric_step_s(plant: FractionalTF, controller: FOPID, horizon_s: float, dt_s
     check_steps(horizon_s / dt_s, f"the time-domain metrics over horizon_s = {horizon_s:g} s with dt {dt_s:g} s",
                 "shorten the horizon ([evaluation] horizon_s, --horizon)")
     w_fast = fastest_mode_rad_s(plant, controller)
+    if not math.isfinite(w_fast):
+        raise AnalysisError(
+            "the loop's fastest closed-loop mode has no finite bound (|L(jw) - L(inf)| does not fall below 1/2 "
+            "within the analysis band): no time step resolves it")
     h = dt_s if step_resolves(dt_s, w_fast) else STEP_LIMIT / w_fast
     n = math.ceil(horizon_s / h * (1 - 1e-12))
     cap = MAX_METRIC_STEPS if plant.is_integer_order else MAX_METRIC_STEPS_FO

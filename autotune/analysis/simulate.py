@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from autotune.analysis.stepping import stepping_linear, stepping_saturated
@@ -63,6 +65,10 @@ def check_step(plant: FractionalTF, controller: FOPID, dt_s: float) -> float:
     """``fastest_mode_rad_s`` of the loop, after checking that the step ``dt_s`` resolves it (else a
     typed error that names dt_s and the step that would do)."""
     w_fast = fastest_mode_rad_s(plant, controller)
+    if not math.isfinite(w_fast):
+        raise ModelError(
+            "no dt_s (--dt) resolves this loop: |L(jw) - L(inf)| does not fall below 1/2 within the analysis "
+            "band, so its fastest closed-loop mode has no finite bound")
     if not step_resolves(dt_s, w_fast):
         need = STEP_LIMIT / w_fast if w_fast > 0 else 0.0
         raise ModelError(
