@@ -17,26 +17,18 @@ from autotune.errors import AnalysisError, ModelError, ProblemFileError
 from autotune.evaluation import evaluate
 from autotune.io.problem_file import load_problem_dict
 from autotune.models import FractionalTF, pi
-from autotune.problem import Constraint, DesignSpace, Problem
+from autotune.problem import DesignSpace, Problem
 from autotune.solvers import Options, Status, get_solver, names
 from autotune.tune import compile_problem, tune
+
+from tests.bad_input_cases.tuning import _problem as problem_dict
 
 BUDGET = Options(max_evals=300, max_time_s=20)
 
 
-def problem(expr="1/(s + 1)", family="pi", kp=(0.0, 2.0), ki=(0.5, 4.0), lam=None, objective="ise_setpoint",
-            constraints=(), terms=None, horizon_s=None, delay_s=None):
-    d = {"schema": "autotune.problem/1", "name": "t", "plant": {"expr": expr},
-         "controller": {"family": family, "kp": list(kp), "ki": list(ki)},
-         "objective": {"terms": [list(t) for t in terms]} if terms else {"metric": objective},
-         "constraints": [{"metric": m, "op": op, "bound": b} for m, op, b in constraints]}
-    if lam is not None:
-        d["controller"]["lam"] = list(lam)
-    if horizon_s is not None:
-        d["evaluation"] = {"horizon_s": horizon_s}
-    if delay_s is not None:
-        d["plant"]["delay_s"] = delay_s
-    return load_problem_dict(d)
+def problem(*args, **kw):
+    """A small problem file's dict (tests/bad_input_cases/tuning.py builds it), loaded."""
+    return load_problem_dict(problem_dict(*args, **kw))
 
 
 def _installed(solver: str) -> bool:
@@ -350,9 +342,6 @@ def test_reported_feasible_designs_pass_an_independent_check(order, t1, t2, k, g
 def test_stable_point_scan_splits_at_a_shifted_real_root_line():
     """G = s/(s^2 + s + 0.5): the PI loop is stable iff Kp > -1 and Ki > -0.5 (Q = s^2 + (1+Kp) s + 0.5 + Ki),
     so the s = 0 boundary is Ki = -0.5, not Ki = 0; a box below Ki = 0 still holds stable designs."""
-    import numpy as np
-
-    from autotune.models import FractionalTF
     from autotune.tune import _stable_point_scan
 
     g = FractionalTF.from_terms([(1.0, 1)], [(1.0, 2), (1.0, 1), (0.5, 0)])
