@@ -119,15 +119,33 @@ def _tail_slope(g, x_edge: float, side: float, which: str) -> tuple[float, float
     edge) when it over/underflows, provided the slope is the same over the last two decades
     (a power law); otherwise an AnalysisError, never a log of 0 or a NaN slope.
     """
-    for ext in (10.0, 5.0, 2.5, 1.0, 0.0):
-        x = x_edge + side * ext
-        xs = (x, x - side * 2.3, x - side * 4.6)
-        vals = [float(g(v)) for v in xs]
+    def slopes(x):
+        vals = [float(g(v)) for v in (x, x - side * 2.3, x - side * 4.6)]
         if not all(math.isfinite(v) and v > 0 for v in vals):
+            return None
+        return (side * (math.log(vals[0]) - math.log(vals[1])) / 2.3,
+                side * (math.log(vals[1]) - math.log(vals[2])) / 2.3)
+
+    far = slopes(x_edge + side * 10.0)
+    if far is not None:
+        # fractional orders make the tail a sum of power laws whose ratio decays only like w^delta (delta may
+        # be small): go further out (at most to w = 1e+-280, a bounded number of doublings) until the slope is
+        # constant over the last two decades, so the analytic tail is a pure power law to ~1e-7 of itself
+        ext, best = 10.0, (x_edge + side * 10.0, far[0])
+        while abs(far[0] - far[1]) > 1e-7 * max(1.0, abs(far[0])) and abs(x_edge + side * 2 * ext) < 645.0:
+            ext *= 2
+            nxt = slopes(x_edge + side * ext)
+            if nxt is None:
+                break
+            far, best = nxt, (x_edge + side * ext, nxt[0])
+        return best
+    for ext in (5.0, 2.5, 1.0, 0.0):
+        x = x_edge + side * ext
+        sl = slopes(x)
+        if sl is None:
             continue
-        k = side * (math.log(vals[0]) - math.log(vals[1])) / 2.3
-        k_inner = side * (math.log(vals[1]) - math.log(vals[2])) / 2.3
-        if ext == 10.0 or abs(k - k_inner) <= 1e-3 * max(1.0, abs(k)):
+        k, k_inner = sl
+        if abs(k - k_inner) <= 1e-3 * max(1.0, abs(k)):
             return x, k
     raise AnalysisError(f"ISE ({which}) by Parseval: the error spectrum is not representable in double precision "
                         f"near w = {math.exp(x_edge):.3g} rad/s (over/underflow), so its tail cannot be bounded")

@@ -13,8 +13,8 @@ says feasible, the design is checked by other code paths:
 - ISE: the objective against an independent Parseval quadrature (scipy quad on log w) and
   against the time integral of e^2 (a lower bound over the horizon).
 
-Tuning costs ~2-8 s an example here: the ci profile runs 20 examples (stated in the report), the
-long profile 300.
+Tuning costs ~1 s an example on a quiet machine (each tune capped at 40 evaluations and 8 s): the ci
+profile runs 200 examples, the long profile 3000 (not 10,000: that would take hours; stated in the report).
 """
 
 from __future__ import annotations
@@ -124,7 +124,7 @@ def _ise_quad(L) -> float:
     return (total + f(-120.0) / k_lo - f(120.0) / k_hi) / math.pi
 
 
-@settings(max_examples=n_examples(20, long=300, dev=5))
+@settings(max_examples=n_examples(200, long=3000, dev=5))
 @given(loop_cases(kinds=KINDS), specs())
 def test_every_feasible_design_passes_an_independent_check(case, spec):
     tally()
