@@ -340,33 +340,24 @@ def _delayed_arg_increment(n: QuasiPolynomial, d: QuasiPolynomial) -> tuple[floa
                 raise AnalysisError("|L| > 1 at high frequency with dead time: the loop is not strictly proper")
             total -= tau * (b - a)
             end_b = 1.0 + 1.0 / l_edge[b]
-            end_a = 1.0 + (1.0 / l_edge[a] if a > 0 else _inv_l_at_zero(n0, d))
+            end_a = 1.0 + (1.0 / l_edge[a] if a > 0 else _ratio_at_zero(d, n0))
         else:  # |L| < 1: arg D + Arg(1 + L)
             total += arg_increment(d, a, b)[0]
             end_b = 1.0 + (l_edge[b] if math.isfinite(b) else 0.0)
-            end_a = 1.0 + (l_edge[a] if a > 0 else _l_at_zero(n0, d))
+            end_a = 1.0 + (l_edge[a] if a > 0 else _ratio_at_zero(n0, d))
         total += math.atan2(end_b.imag, end_b.real) - math.atan2(end_a.imag, end_a.real)
     return float(total), on_axis
 
 
-def _l_at_zero(n0: QuasiPolynomial, d0: QuasiPolynomial) -> complex:
-    """``lim_{w->0+} L(jw)`` where ``|L| < 1`` near 0 (then N0's lowest order >= D0's)."""
-    an, ad = n0.lowest_order, d0.lowest_order
-    if an > ad:
+def _ratio_at_zero(p: QuasiPolynomial, q: QuasiPolynomial) -> complex:
+    """``lim_{w->0+} P(jw)/Q(jw)`` where it is finite (P's lowest order >= Q's): ``L`` where ``|L| < 1``
+    near 0 (P = N0, Q = D0), ``1/L`` where ``|L| > 1`` (P = D0, Q = N0)."""
+    ap, aq = p.lowest_order, q.lowest_order
+    if ap > aq:
         return 0.0
-    cn = sum(t.coef for t in n0.terms if t.order == an)
-    cd = sum(t.coef for t in d0.terms if t.order == ad)
-    return complex(cn / cd)
-
-
-def _inv_l_at_zero(n0: QuasiPolynomial, d0: QuasiPolynomial) -> complex:
-    """``lim_{w->0+} 1/L(jw)`` where ``|L| > 1`` near 0."""
-    an, ad = n0.lowest_order, d0.lowest_order
-    if ad > an:
-        return 0.0
-    cn = sum(t.coef for t in n0.terms if t.order == an)
-    cd = sum(t.coef for t in d0.terms if t.order == ad)
-    return complex(cd / cn)
+    cp = sum(t.coef for t in p.terms if t.order == ap)
+    cq = sum(t.coef for t in q.terms if t.order == aq)
+    return complex(cp / cq)
 
 
 #: Grid points of the fallback (several delays): a finer need is an AnalysisError, not a guess.

@@ -136,16 +136,18 @@ def pade(tau: float, n: int) -> tuple[np.ndarray, np.ndarray]:
     return num, den
 
 
+def dense(qp) -> np.ndarray:
+    """Coefficients of an integer-order quasi-polynomial, highest power first (numpy's order)."""
+    deg = int(round(qp.degree))
+    c = np.zeros(deg + 1)
+    for t in qp.terms:
+        c[deg - int(round(t.order))] += t.coef
+    return c
+
+
 def pade_rhp(L: FractionalTF, n: int) -> tuple[int, float]:
     """RHP roots of D P_d + N0 P_n (the [n/n] Pade loop) for an integer-order delayed loop."""
     n0, d0, tau = L.split_delay()
-
-    def dense(qp):
-        deg = int(round(qp.degree))
-        c = np.zeros(deg + 1)
-        for t in qp.terms:
-            c[deg - int(round(t.order))] += t.coef
-        return c
 
     pn, pd = pade(tau, n)
     return roots_count(np.polyadd(np.polymul(dense(d0), pd), np.polymul(dense(n0), pn)))

@@ -44,17 +44,9 @@ def _pi(case) -> LoopCase:
     return LoopCase(case.kind, case.num, case.den, case.delay_s, case.kp, case.ki, 1.0)
 
 
-def _dense(qp):
-    deg = int(round(qp.degree))
-    c = np.zeros(deg + 1)
-    for t in qp.terms:
-        c[deg - int(round(t.order))] += t.coef
-    return c
-
-
 def _control_tf(case):
     p = case.plant
-    return control.tf([case.kp, case.ki], [1, 0]) * control.tf(_dense(p.num), _dense(p.den))
+    return control.tf([case.kp, case.ki], [1, 0]) * control.tf(ref.dense(p.num), ref.dense(p.den))
 
 
 @settings(max_examples=n_examples(200))
@@ -81,7 +73,7 @@ def test_lam_one_fopi_equals_the_integer_pi(case):
         assert ise == math.inf, (case, ise)
     else:
         # ISE of e = 1/(s (1 + L)) = D/Q (Q = s D_g + (kp s + ki) N_g) by the Lyapunov equation
-        dg, ng = _dense(p.den), _dense(p.num)
+        dg, ng = ref.dense(p.den), ref.dense(p.num)
         q = np.polyadd(np.polymul(dg, [1.0, 0.0]), np.polymul(ng, [case.kp, case.ki]))
         e_ss = control.tf2ss(control.tf(np.polymul(dg, [1.0]), q))
         x = solve_continuous_lyapunov(e_ss.A, -e_ss.B @ e_ss.B.T)
