@@ -3,7 +3,8 @@
 The phase of L is ``theta(w) = arg(N0/D0)(jw) - w tau``. From the frequency ``w_p`` on, proved by
 term dominance (:func:`_log_deviation`), ``|d arg(N0/D0)/dw| <= tau/2``, so theta falls at a rate in
 ``[tau/2, 3 tau/2]``: two zeros of ``Im L`` are at least ``2 pi/(3 tau)`` apart, and a grid of cells
-narrower than that sees each as one sign change (exact listing, vectorised bisection). Below
+narrower than that sees each as one sign change (exact listing; the cells refined to adjacent floats by a
+vectorised multisection sized by a cost model, :func:`_refine_sign_changes`). Below
 ``w_p`` the grid takes 32 points per delay period (checked against MAX_DELAY_GRID before the work).
 At most MAX_DELAY_CROSSINGS are listed; the rest are counted exactly from the phase and, where
 ``|N0/D0|`` is proved decreasing (``w >= w_m``), the two beside the last gain crossover are listed:
@@ -84,28 +85,66 @@ def _slow_frequencies(n0: QuasiPolynomial, d0: QuasiPolynomial, delay_s: float, 
     return w_p, w_m
 
 
-def _grid_crossings(loop: FractionalTF, grid: np.ndarray, poles_w: np.ndarray, n0, d0) -> np.ndarray:
-    """Zeros of ``Im L`` with ``Re L <= 0`` at the sign changes of ``Im L`` on ``grid``, by vectorised
-    bisection to the last bit (64 halvings); cells across an axis pole of L are skipped."""
+#: The sign-change refinement: an evaluation of L costs about this many points' worth of work per call
+#: (measured: ~50 us a call, ~0.4 us a point for a PI/FO-PI loop), so each round splits every cell into
+#: the number of sub-cells (a power of two, at most MAX_SECTIONS) that costs least per bit gained.
+CALL_COST_POINTS = 128
+MAX_SECTIONS = 64
+
+
+def _sign_change_cells(loop: FractionalTF, grid: np.ndarray, poles_w: np.ndarray):
+    """``(a, b, signbit(Im L(a)))`` of the cells of ``grid`` where ``Im L`` changes sign; cells across an
+    axis pole of L are skipped."""
     with np.errstate(over="ignore", invalid="ignore"):
         im = np.imag(loop.freqresp(grid))
     across = np.zeros(grid.size - 1, bool)
     for wp in poles_w:
         across |= (grid[:-1] < wp) & (grid[1:] > wp)
     i = np.nonzero((np.signbit(im[:-1]) != np.signbit(im[1:])) & ~across & np.isfinite(im[:-1]) & np.isfinite(im[1:]))[0]
-    a, b, sa = grid[i], grid[i + 1], np.signbit(im[i])
-    for _ in range(64):
-        m = 0.5 * (a + b)
+    return grid[i], grid[i + 1], np.signbit(im[i])
+
+
+def _refine_sign_changes(loop: FractionalTF, a: np.ndarray, b: np.ndarray, sa: np.ndarray) -> np.ndarray:
+    """A sign change of ``Im L`` in each cell ``[a, b]`` (``signbit Im L(a) = sa``, the other at b), to the last
+    bit: each round evaluates ``k - 1`` interior points per cell (k a power of two, see CALL_COST_POINTS) and keeps
+    the sub-cell of the first sign change, until the cells are adjacent floats (at most 64 bits); returns
+    their midpoints, as 64 halvings would."""
+    if a.size == 0:
+        return a
+    bits = min(range(1, int(math.log2(MAX_SECTIONS)) + 1),
+               key=lambda nb: math.ceil(64 / nb) * (CALL_COST_POINTS + a.size * (2 ** nb - 1)))
+    k = 2 ** bits
+    frac = np.arange(1, k) / k
+    for _ in range(-(-64 // bits)):
+        live = np.nonzero(b > np.nextafter(a, np.inf))[0]
+        if live.size == 0:
+            break
+        al, bl = a[live], b[live]
+        m = al[:, None] + (bl - al)[:, None] * frac[None, :]
         with np.errstate(over="ignore", invalid="ignore"):
-            left = np.signbit(np.imag(loop.freqresp(m))) == sa
-        a, b = np.where(left, m, a), np.where(left, b, m)
-    w = 0.5 * (a + b)
+            changed = np.signbit(np.imag(loop.freqresp(m))) != sa[live, None]
+        j = np.where(changed.any(axis=1), np.argmax(changed, axis=1), k - 1)  # the first changed point, else b
+        rows = np.arange(live.size)
+        a[live] = np.where(j > 0, m[rows, np.maximum(j - 1, 0)], al)
+        b[live] = np.where(j < k - 1, m[rows, np.minimum(j, k - 2)], bl)
+    return 0.5 * (a + b)
+
+
+def _crossings_kept(loop: FractionalTF, w: np.ndarray, n0, d0) -> np.ndarray:
+    """The zeros ``w`` of ``Im L`` that are phase crossovers: ``Re L <= 0``, off the axis singularities."""
     if w.size == 0:
         return w
     with np.errstate(over="ignore", invalid="ignore"):
         keep = np.real(loop.freqresp(w)) <= 0
     keep &= _off_axis_singularities(np.log(w), n0, d0)
     return w[keep]
+
+
+def _grid_crossings(loop: FractionalTF, grid: np.ndarray, poles_w: np.ndarray, n0, d0) -> np.ndarray:
+    """Zeros of ``Im L`` with ``Re L <= 0`` at the sign changes of ``Im L`` on ``grid``, refined to the last
+    bit (:func:`_refine_sign_changes`); cells across an axis pole of L are skipped."""
+    a, b, sa = _sign_change_cells(loop, grid, poles_w)
+    return _crossings_kept(loop, _refine_sign_changes(loop, a.copy(), b.copy(), sa), n0, d0)
 
 
 def phase_crossovers_delayed(loop: FractionalTF, n0, d0, delay_s: float, w_lo: float,
@@ -136,7 +175,7 @@ def phase_crossovers_delayed(loop: FractionalTF, n0, d0, delay_s: float, w_lo: f
     gain, w_start = DELAY_TAIL_GAIN, 0.0
     while True:
         w_stop = _tail_frequency(n0, d0, gain)
-        found, low = [], np.empty(0)
+        cells = []  # (a, b, signbit Im L(a)) below w_p, then above it: refined together in one call
         lo_end = min(w_p, w_stop)
         if lo_end > w_start:  # the phase of N0/D0 may turn fast here: 32 points per delay period
             n_lin = (lo_end - w_start) / ((math.pi / 16) / tau)
@@ -145,14 +184,20 @@ def phase_crossovers_delayed(loop: FractionalTF, n0, d0, delay_s: float, w_lo: f
                                     f"{n_lin:.3g} grid points (work limit {MAX_DELAY_GRID})")
             grid = np.unique(np.concatenate([log_grid(w_lo, lo_end, 80), np.linspace(w_start, lo_end, int(n_lin) + 2),
                                              near_poles]))
-            low = _grid_crossings(loop, grid[(grid > w_start) & (grid <= lo_end)], poles_w, n0, d0)
-        truncated, mono = False, np.empty(0)
+            cells.append(_sign_change_cells(loop, grid[(grid > w_start) & (grid <= lo_end)], poles_w))
+        truncated = False
         if w_stop > w_p:  # monotone phase: each zero of Im L one sign change of a cell narrower than their gap
             a = max(w_p, w_start)
             room = MAX_DELAY_CROSSINGS + 1  # the cap is on these: every crossing below w_p is listed
             b = min(w_stop, a + room * 4 * math.pi / tau + h_slow)  # theta falls >= 2 pi per 4 pi/tau: >= room
             grid = np.unique(np.concatenate([np.linspace(a, b, int(math.ceil((b - a) / h_slow)) + 2), near_poles]))
-            mono = _grid_crossings(loop, grid[(grid >= a) & (grid <= b)], poles_w, n0, d0)
+            cells.append(_sign_change_cells(loop, grid[(grid >= a) & (grid <= b)], poles_w))
+        ca, cb, csa = (np.concatenate(c) for c in zip(*cells)) if cells else (np.empty(0),) * 3
+        w = _refine_sign_changes(loop, ca.copy(), cb.copy(), csa.astype(bool))
+        n_low = cells[0][0].size if lo_end > w_start else 0
+        low = _crossings_kept(loop, w[:n_low], n0, d0)
+        mono = _crossings_kept(loop, w[n_low:], n0, d0)
+        if w_stop > w_p:
             mono = mono[mono > low.max()] if low.size else mono
             truncated = b < w_stop or mono.size > MAX_DELAY_CROSSINGS
         roots = np.unique(np.concatenate([low, mono]))
