@@ -6,6 +6,7 @@ constraint is feasible when ``violation(value) <= 0``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -32,6 +33,10 @@ PARAMETERS = {"fopi": ("kp", "ki", "lam"), "pi": ("kp", "ki")}
 #: A negative weight is allowed on the margins (maximise GM, PM or the delay margin): bounded, or +inf
 #: where a crossover disappears, which the tuner reports as "unbounded".
 COST_METRICS = ("ms",) + RESPONSE_METRICS
+#: how a plant set's member objectives make one: the largest, the average, the nominal member's
+AGGREGATES = ("worst", "mean", "nominal")
+#: at most this many members in a plant set (each costs one evaluation per design the search tries)
+MAX_MEMBERS = 1024
 
 
 def objective_term_error(metric: str, weight: float) -> str | None:
@@ -112,6 +117,50 @@ class DesignSpace:
 
 
 @dataclass(frozen=True)
+class UncertaintyBox:
+    """Relative half-widths of perturbed plant parameters around the base plant table (for samples beyond the
+    set's own: the verification pass). ``plant_table``: the base ``[plant]`` table as canonical JSON."""
+
+    params: tuple[str, ...]
+    half_widths: tuple[float, ...]
+    plant_table: str
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class PlantSet:
+    """The plants one controller must serve: the objective is aggregated over them, every constraint and
+    stability hold on each. ``nominal``: the index of the base plant among the members (None if absent)."""
+
+    members: tuple[FractionalTF, ...]
+    labels: tuple[str, ...]
+    aggregate: str = "worst"
+    nominal: int | None = None
+    box: UncertaintyBox | None = None
+
+    def __post_init__(self):
+        if not self.members:
+            raise ModelError("a plant set needs at least one member")
+        if len(self.members) > MAX_MEMBERS:
+            raise ModelError(f"a plant set has at most {MAX_MEMBERS} members, got {len(self.members)}")
+        if len(self.labels) != len(self.members):
+            raise ModelError(f"{len(self.members)} members but {len(self.labels)} labels")
+        if self.aggregate not in AGGREGATES:
+            raise ModelError(f"aggregate must be one of {', '.join(AGGREGATES)}, got {self.aggregate!r}")
+        if self.aggregate == "nominal" and self.nominal is None:
+            raise ModelError("aggregate 'nominal' needs the nominal plant among the members")
+        if self.nominal is not None and not 0 <= self.nominal < len(self.members):
+            raise ModelError(f"nominal index {self.nominal} is not a member index")
+
+    def __len__(self) -> int:
+        return len(self.members)
+
+    def with_member(self, plant: FractionalTF, label: str) -> "PlantSet":
+        """The set with one more member (the refine loop's worst violator)."""
+        return PlantSet(self.members + (plant,), self.labels + (label,), self.aggregate, self.nominal, self.box)
+
+
+@dataclass(frozen=True)
 class Problem:
     """A tuning or analysis problem: the plant, what may change, what is asked."""
 
@@ -127,6 +176,8 @@ class Problem:
     objective_terms: tuple[tuple[str, float], ...] = ()
     #: horizon of the time-domain metrics (IAE, peak |u|, ...); ISE is always over 0..inf (Parseval)
     horizon_s: float = 20.0
+    #: the plants one controller must serve (``plant`` is the base); None: ``plant`` alone
+    plant_set: PlantSet | None = None
 
     def __post_init__(self):
         if not self.objective_terms and self.objective is not None and self.objective not in METRICS:
@@ -143,3 +194,9 @@ class Problem:
 
     def constraint(self, metric: str) -> Constraint | None:
         return next((c for c in self.constraints if c.metric == metric), None)
+
+    def member_problems(self) -> tuple["Problem", ...]:
+        """One single-plant problem per member of the plant set (the problem itself when it has none)."""
+        if self.plant_set is None:
+            return (self,)
+        return tuple(dataclasses.replace(self, plant=g, plant_set=None) for g in self.plant_set.members)

@@ -22,6 +22,7 @@ from autotune.errors import AnalysisError, ModelError
 from autotune.evaluation import Evaluation, evaluate
 from autotune.models.controllers import FOPID
 from autotune.problem import DesignSpace, Problem
+from autotune.robust import evaluate_set, member_problems
 from autotune.solvers import Options, PlainProblem, SolverResult, Status, get_solver
 from autotune.solvers.multistart import starting_points
 from autotune.tune_starts import (_stable_cell, _stable_point_scan,  # noqa: F401 (tests import it from here)
@@ -59,6 +60,19 @@ def stability_distance(problem: Problem, c: FOPID, stable: bool, curves_by_lam: 
         curves_by_lam[c.lam] = curves
     d = boundary_distance(curves, problem.plant, c.lam, Tester(), c.kp, c.ki)
     return d if stable else -d
+
+
+def _evaluate(problem: Problem, c: FOPID, fidelity: str):
+    """The problem's plant alone (an Evaluation), or every member of its plant set (a SetEvaluation)."""
+    return evaluate(problem, c, fidelity) if problem.plant_set is None else evaluate_set(problem, c, fidelity)
+
+
+def _signed_distance(problem: Problem, c: FOPID, ev, curves: dict) -> float:
+    """:func:`stability_distance`; over a plant set the least over its members (one curve cache each)."""
+    if problem.plant_set is None:
+        return stability_distance(problem, c, ev.stable, curves)
+    return min(stability_distance(p, c, e.stable, curves.setdefault(i, {}))
+               for i, (p, e) in enumerate(zip(member_problems(problem), ev.members)))
 
 
 @dataclass
@@ -135,8 +149,8 @@ def compile_problem(problem: Problem) -> PlainProblem:
         c = d.controller(physical(u))
         stats.evaluations += 1
         try:
-            ev = evaluate(problem, c, "search")
-            dist = stability_distance(problem, c, ev.stable, curves_by_lam)
+            ev = _evaluate(problem, c, "search")
+            dist = _signed_distance(problem, c, ev, curves_by_lam)
         except ArithmeticError as exc:  # AnalysisError, or an overflow inside an analysis: infeasible here
             stats.errors.append((c, str(exc) if isinstance(exc, AnalysisError) else f"{type(exc).__name__}: {exc}"))
             out = (2.0 * worst[0] + 1.0, np.ones(n_g))
@@ -244,7 +258,7 @@ class TuningResult:
 
     def as_dict(self, objective_metric: str | None) -> dict:
         ev = self.certificate
-        return {
+        out = {
             "problem": self.problem, "family": self.family,
             "controller": {"kp": self.controller.kp, "ki": self.controller.ki, "lam": self.controller.lam},
             "objective": {"metric": objective_metric, "value": ev.objective},
@@ -257,10 +271,14 @@ class TuningResult:
             "runaway": list(self.runaway), "solver": self.solver, "status": self.status.value,
             "nfev": self.nfev, "evaluations": self.evaluations, "wall_s": self.wall_s, "notes": list(self.notes),
         }
+        if hasattr(ev, "members"):  # a plant set: each member's own certificate
+            out["objective"]["aggregate"] = ev.aggregate
+            out["members"] = ev.members_dict()
+        return out
 
 
 def _certify(problem: Problem, c: FOPID) -> tuple[Evaluation, tuple[str, ...]]:
-    ev = evaluate(problem, c, "certify")
+    ev = _evaluate(problem, c, "certify")
     active = tuple(str(k) for k, g in zip(problem.constraints, ev.g)
                    if math.isfinite(g) and abs(g) <= 1e-3 * max(abs(k.bound), 1.0))
     return ev, active
@@ -287,7 +305,7 @@ def _bound_analysis(problem: Problem, c: FOPID, ev: Evaluation) -> tuple[tuple[s
                     continue
                 pushed = dataclasses.replace(c, **{name: b + step})
                 try:
-                    ev2 = evaluate(problem, pushed, "certify")
+                    ev2 = _evaluate(problem, pushed, "certify")
                 except Exception:
                     continue
                 if ev.feasible and ev2.feasible and ev2.objective < ev.objective * (1 - 1e-6):
@@ -342,7 +360,7 @@ def _recalibrate(problem: Problem, plain: PlainProblem, c: FOPID, cert: Evaluati
     if not cert.stable:
         return False
     try:
-        ev = evaluate(problem, c, "search")
+        ev = _evaluate(problem, c, "search")
     except ArithmeticError:
         return False
     backoff, raised = plain.extras["backoff"], []
@@ -419,10 +437,13 @@ def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None =
     problem = with_family(problem, family)
     if problem.objective is None:
         raise ValueError(f"problem {problem.name!r} has no [objective]")
+    s = get_solver(solver)
+    if problem.plant_set is not None and solver.split(":")[0] in ("casadi", "cvxpy"):
+        raise ValueError(f"solver {solver!r} formulates the nominal plant alone; a plant set needs a solver of "
+                         "f and g (nlopt, scipy, multistart)")
     plain = compile_problem(problem)
     stats: SearchStats = plain.extras["stats"]
     physical = plain.extras["physical"]
-    s = get_solver(solver)
     if not s.available():
         raise ValueError(f"solver {solver!r} is not installed (pip install {s.library})")
     opts = options or Options(seed=seed)
@@ -528,7 +549,7 @@ def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None =
         unbounded.insert(0, c)
     for cu in unbounded:
         try:
-            evu = ev if cu is c else evaluate(problem, cu, "certify")
+            evu = ev if cu is c else _evaluate(problem, cu, "certify")
         except ArithmeticError:
             continue
         if evu.stable and evu.objective == -math.inf and evu.max_violation <= 1e-9:

@@ -45,9 +45,9 @@ def layer_of(name: str) -> str:
         return head
     if len(parts) == 2 and head in ("problem", "plots", "cli", "errors", "tune"):
         return head
-    if len(parts) == 2 and head == "evaluation":  # what a design achieves against a problem
+    if len(parts) == 2 and head in ("evaluation", "robust"):  # what a design achieves against a problem (a set)
         return "problem"
-    if len(parts) == 2 and head == "tune_starts":  # where the tuner starts (SBL geometry): part of tune
+    if len(parts) == 2 and head in ("tune_starts", "robust_tune"):  # where the tuner starts; tuning over a set
         return "tune"
     raise AssertionError(f"{name}: no layer for this module; add it to the layering rule")
 

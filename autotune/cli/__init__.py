@@ -137,6 +137,11 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--starts", type=integer(1, 1000), default=1, help="local runs from the best sampled start points")
     t.add_argument("--polish", type=solver_name, default=None, metavar="LOCAL",
                    help="a local solver run from the answer, e.g. nlopt:LN_COBYLA")
+    t.add_argument("--verify", type=integer(0, 100_000), default=256, metavar="N",
+                   help="a [plant_set]: certify the design on N further Latin-hypercube plants of its box plus its "
+                        "2^k corners (k <= 6); 0: not beyond the set")
+    t.add_argument("--refine", action="store_true",
+                   help="a [plant_set]: add the verification's worst violator to the set and re-tune, until none")
     t.add_argument("--json", action="store_true")
     t.add_argument("--plot", metavar="FILE.png", help="the optimum in its (Kp, Ki) region and its step response")
     t.set_defaults(func=cmd_tune)

@@ -195,6 +195,10 @@ def cmd_tune(args) -> int:
     for opt, name in (("--solver", args.solver), ("--polish", args.polish)):
         if name is not None and not get_solver(name).available():
             raise AutotuneError(f"{opt} {name}: not installed (pip install {get_solver(name).library})")
+    if problem.plant_set is not None:
+        return _tune_set(problem, args)
+    if args.refine:
+        raise AutotuneError("--refine: the problem has no [plant_set] (it refines a plant set)")
     r = tune(problem, args.solver, args.family, args.seed, args.starts, polish=args.polish)
     if args.plot:
         _plot_tuning(problem, r, args.plot)
@@ -212,6 +216,81 @@ def cmd_tune(args) -> int:
     print(f"  active      {', '.join(r.active_constraints) or 'none'}")
     print(f"  at bound    {', '.join(r.at_bound) or 'none'}")
     for note in r.runaway + r.notes:
+        print(f"  NOTE        {note}")
+    print(f"  solver      status {r.status.value}, {r.nfev} evaluations, {r.wall_s:.2f} s")
+    if args.plot:
+        print(f"wrote {args.plot}")
+    return 0
+
+
+class _PassProgress:
+    """A progress bar per verification pass (the refine loop runs several), on stderr as the batch's."""
+
+    def __init__(self, total: int, quiet: bool):
+        self.total, self.quiet, self.bar, self.passes = total, quiet, None, 0
+
+    def __call__(self) -> None:
+        from autotune.batch.progress import Progress
+
+        if self.bar is None:
+            self.passes += 1
+            self.bar = Progress(self.total, quiet=self.quiet, label=f"verify (pass {self.passes})")
+        self.bar.update()
+        if self.bar.done >= self.total:
+            self.bar.close()
+            self.bar = None
+
+
+def _tune_set(problem, args) -> int:
+    """``tune`` on a problem with a [plant_set]: tuned and certified on every member, then verified on
+    ``--verify`` further plants of its box (and refined with ``--refine``)."""
+    from autotune.io.jsonout import dumps
+    from autotune.io.plant_set_file import verification_plants
+    from autotune.robust_tune import MAX_REFINE_ROUNDS, tune_robust
+
+    ps = problem.plant_set
+    plants, labels = verification_plants(ps, args.verify, with_corners=args.verify > 0)
+    if args.refine and not plants:
+        raise AutotuneError("--refine needs a verification sample: a [plant_set.perturbation] and --verify > 0")
+    progress = _PassProgress(len(plants), quiet=False)
+    rr = tune_robust(problem, plants, labels, args.refine, on_done=progress, solver=args.solver,
+                     family=args.family, seed=args.seed, starts=args.starts, polish=args.polish)
+    r, ev = rr.result, rr.result.certificate
+    if args.plot:
+        _plot_tuning(problem, r, args.plot)
+    if args.json:
+        print(dumps(rr.as_dict(problem.objective)))
+        return 0
+    print(f"problem {problem.name}: minimise the {ps.aggregate} {problem.objective} over {len(rr.problem.plant_set)} "
+          f"plants s.t. " + ", ".join(map(str, problem.constraints)) + f", closed-loop stability on each; family "
+          f"{r.family}; solver {r.solver}")
+    print(f"  controller  C(s) = {r.controller}")
+    print(f"  certified   {ps.aggregate} {problem.objective} = {ev.objective:.8g} on the set; feasible "
+          f"{ev.feasible} (max violation {ev.max_violation:.3g}); stable on every member {ev.stable}")
+    for k, g in zip(problem.constraints, ev.g):
+        print(f"    {str(k):<28} worst member value {ev.values.get(k.metric, float('nan')):.6g}  (g = {g:.3g})")
+    print(f"  {'member':<44} {'objective':>10} {'GM dB':>8} {'PM deg':>8} " + " ".join(
+        f"{k.metric:>15}" for k in problem.constraints if k.metric not in ("gm_db", "pm_deg")) + "  feasible")
+    for lab, m in zip(ev.labels, ev.members):
+        gm = m.values.get("gm_db", m.margins.gm_db if m.margins else float("nan"))
+        pm = m.values.get("pm_deg", m.margins.pm_deg if m.margins else float("nan"))
+        print(f"  {lab[:44]:<44} {m.objective:>10.6g} {gm:>8.4g} {pm:>8.4g} " + " ".join(
+            f"{m.values.get(k.metric, float('nan')):>15.6g}" for k in problem.constraints
+            if k.metric not in ("gm_db", "pm_deg")) + f"  {m.feasible}")
+    ver = rr.verification
+    if ver is None:
+        why = "--verify 0" if ps.box is not None else "the set is an explicit list of plants (no box to sample)"
+        print(f"  verified    not beyond the set ({why})")
+    else:
+        print(f"  verified    {'certified on the set; ' if ev.feasible else ''}{ver.summary()}")
+        for lab, mv, reasons in ver.violators[:5]:
+            print(f"    violated at {lab}: {'; '.join(reasons[:2])}")
+    if args.refine:
+        print(f"  refine      {rr.rounds} round(s) (at most {MAX_REFINE_ROUNDS}); added "
+              f"{', '.join(rr.added) or 'none'}")
+    print(f"  active      {', '.join(r.active_constraints) or 'none'}")
+    print(f"  at bound    {', '.join(r.at_bound) or 'none'}")
+    for note in r.runaway + r.notes + rr.notes:
         print(f"  NOTE        {note}")
     print(f"  solver      status {r.status.value}, {r.nfev} evaluations, {r.wall_s:.2f} s")
     if args.plot:

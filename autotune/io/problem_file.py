@@ -16,7 +16,8 @@ from autotune.models.fractional_tf import FractionalTF
 from autotune.problem import FAMILIES, PARAMETERS, Constraint, DesignSpace, Problem, objective_term_error
 
 SCHEMA = "autotune.problem/1"
-_TOP_KEYS = {"schema", "name", "description", "plant", "controller", "objective", "constraints", "relay", "evaluation"}
+_TOP_KEYS = {"schema", "name", "description", "plant", "plant_set", "controller", "objective", "constraints", "relay",
+             "evaluation"}
 _DEFAULT_BOUNDS = {"kp": (0.0, 100.0), "ki": (0.0, 100.0), "lam": (0.05, 1.95), "kd": (0.0, 10.0), "mu": (0.05, 1.95)}
 _DC_MOTOR_KEYS = {"J": "J_kg_m2", "b": "b_N_m_s", "K": "K_N_m_per_A", "R": "R_ohm", "L": "L_H"}
 
@@ -188,7 +189,7 @@ def load_problem_dict(data: dict, source: str = "<dict>") -> Problem:
         from autotune.problem import METRICS
 
         obj = _table(data["objective"], "objective")
-        _unknown(obj, {"metric", "terms"}, "objective")
+        _unknown(obj, {"metric", "terms", "aggregate"}, "objective")
         if ("metric" in obj) == ("terms" in obj):
             _fail("objective", "give either metric = \"...\" or terms = [[metric, weight], ...]")
         if "metric" in obj:
@@ -212,6 +213,14 @@ def load_problem_dict(data: dict, source: str = "<dict>") -> Problem:
             terms = tuple(out)
             objective = " + ".join(f"{w:g}*{m}" for m, w in terms)
     constraints = parse_constraints(data.get("constraints", []))
+    aggregate = data["objective"].get("aggregate") if isinstance(data.get("objective"), dict) else None
+    if aggregate is not None and "plant_set" not in data:
+        _fail("objective.aggregate", "only with a [plant_set] (it aggregates the objective over the set's members)")
+    plant_set = None
+    if "plant_set" in data:
+        from autotune.io.plant_set_file import parse_plant_set
+
+        plant_set = parse_plant_set(data["plant_set"], data["plant"], plant, aggregate)
     relay = ()
     if "relay" in data:
         r = _table(data["relay"], "relay")
@@ -225,7 +234,8 @@ def load_problem_dict(data: dict, source: str = "<dict>") -> Problem:
         horizon = _number(ev.get("horizon_s", 20.0), "evaluation.horizon_s")
         if horizon <= 0:
             _fail("evaluation.horizon_s", f"must be > 0, got {horizon:g}")
-    return Problem(name, plant, src, design, objective, constraints, relay, objective_terms=terms, horizon_s=horizon)
+    return Problem(name, plant, src, design, objective, constraints, relay, objective_terms=terms, horizon_s=horizon,
+                   plant_set=plant_set)
 
 
 def load_problem(path) -> Problem:
