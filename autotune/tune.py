@@ -438,9 +438,9 @@ def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None =
     if problem.objective is None:
         raise ValueError(f"problem {problem.name!r} has no [objective]")
     s = get_solver(solver)
-    if problem.plant_set is not None and solver.split(":")[0] in ("casadi", "cvxpy"):
-        raise ValueError(f"solver {solver!r} formulates the nominal plant alone; a plant set needs a solver of "
-                         "f and g (nlopt, scipy, multistart)")
+    if problem.plant_set is not None and any(n.split(":")[0] in ("casadi", "cvxpy") for n in (solver, polish or "")):
+        raise ValueError(f"solver {solver!r}, polish {polish!r}: casadi and cvxpy formulate the nominal plant alone; "
+                         "a plant set needs a solver of f and g (nlopt, scipy, multistart)")
     plain = compile_problem(problem)
     stats: SearchStats = plain.extras["stats"]
     physical = plain.extras["physical"]

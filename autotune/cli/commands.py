@@ -249,6 +249,10 @@ def _tune_set(problem, args) -> int:
     from autotune.robust_tune import MAX_REFINE_ROUNDS, tune_robust
 
     ps = problem.plant_set
+    for opt, name in (("--solver", args.solver), ("--polish", args.polish)):
+        if name is not None and name.split(":")[0] in ("casadi", "cvxpy"):
+            raise AutotuneError(f"{opt} {name}: formulates the nominal plant alone; a plant set needs a solver of "
+                                "f and g (nlopt, scipy, multistart)")
     plants, labels = verification_plants(ps, args.verify, with_corners=args.verify > 0)
     if args.refine and not plants:
         raise AutotuneError("--refine needs a verification sample: a [plant_set.perturbation] and --verify > 0")

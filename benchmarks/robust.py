@@ -1,0 +1,164 @@
+"""Robust tuning on the DC motor with +-20 % on J, b, K, R, L (problems/dc_motor_robust.toml; issue 10).
+
+For FO-PI and PI: the robust design (worst-case ISE over the set of 17, every constraint and stability on
+each member) with the refine loop against a verification sample (256 further Latin-hypercube motors of the
+box, an independent seed, plus its 32 corners), certified on each plant; next to it the nominal-tuned design
+(the seed problem's optimum) certified on the same plants (its worst case, its effort violations) and the
+per-plant re-tuned optimum of each set member and of the worst verification plant (the price of robustness).
+Times are CPU seconds (``time.process_time``) of single runs in this process; members are evaluated in
+series (the parallel member evaluation of issue 10 item 4 is not built).
+
+``python -m benchmarks.robust [--members K] [--verify N]`` writes results/benchmarks/robust.md (the default
+run; a smaller run prints its table only).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import math
+import platform
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "results" / "benchmarks" / "robust.md"
+
+
+def _cpu(fn):
+    t = time.process_time()
+    out = fn()
+    return out, time.process_time() - t
+
+
+def run(members: int | None = None, n_verify: int = 256, families=("fopi", "pi"), log=print) -> dict:
+    from autotune.evaluation import evaluate
+    from autotune.io.plant_set_file import verification_plants
+    from autotune.io.problem_file import load_problem
+    from autotune.problem import PlantSet
+    from autotune.robust_tune import verify, tune_robust
+    from autotune.tune import tune, with_family
+
+    problem = load_problem(ROOT / "problems" / "dc_motor_robust.toml")
+    ps = problem.plant_set
+    if members is not None:
+        ps = PlantSet(ps.members[:members], ps.labels[:members], ps.aggregate, ps.nominal, ps.box)
+        problem = dataclasses.replace(problem, plant_set=ps)
+    nominal = dataclasses.replace(problem, plant_set=None)
+    plants, labels = verification_plants(ps, n_verify)
+    out = {"members": len(ps), "verify": len(plants), "families": {}}
+    for fam in families:
+        log(f"{fam}: robust tune on {len(ps)} members, refine against {len(plants)} plants ...")
+        rr, t_robust = _cpu(lambda: tune_robust(problem, plants, labels, refine=True, family=fam))
+        first, t_first = _cpu(lambda: tune(problem, family=fam))  # the tune alone (no verification), timed
+        nom, t_nom = _cpu(lambda: tune(nominal, family=fam))
+        log(f"  robust {rr.result.controller} ({t_robust:.1f} s with verification), nominal {nom.controller}")
+        fam_problem = with_family(nominal, fam)
+        set_plants = rr.problem.plant_set.members
+
+        def on(plist, c):
+            return [evaluate(dataclasses.replace(fam_problem, plant=g), c, "certify") for g in plist]
+
+        rob_set, rob_ver = rr.result.certificate.members, on(plants, rr.result.controller)
+        nom_set, nom_ver = on(set_plants, nom.controller), on(plants, nom.controller)
+        effort = problem.constraint("u_peak_setpoint")
+
+        def eff_bad(evs):
+            return sum(1 for e in evs if not e.stable or effort.violation(e.values["u_peak_setpoint"]) > 1e-9)
+
+        worst_i = max(range(len(plants)), key=lambda i: rob_ver[i].objective) if plants else None
+        retune_plants = list(set_plants) + ([plants[worst_i]] if worst_i is not None else [])
+        log(f"  re-tuning {len(retune_plants)} plants one by one ...")
+        own = [tune(dataclasses.replace(fam_problem, plant=g), family=fam) for g in retune_plants]
+        rob_on = [e.objective for e in rob_set] + ([rob_ver[worst_i].objective] if worst_i is not None else [])
+        prices = [r / o.objective - 1.0 for r, o in zip(rob_on[:len(set_plants)], own) if o.feasible]
+        ver2 = verify(problem, nom.controller, plants, labels)
+        out["families"][fam] = {
+            "robust": rr, "t_robust": t_robust, "t_tune": t_first, "first": first, "nominal": nom, "t_nominal": t_nom,
+            "robust_worst_set": max(e.objective for e in rob_set),
+            "robust_worst_verify": max((e.objective for e in rob_ver), default=math.nan),
+            "nominal_worst_set": max(e.objective for e in nom_set),
+            "nominal_worst_verify": max((e.objective for e in nom_ver), default=math.nan),
+            "nominal_effort_bad_set": eff_bad(nom_set), "nominal_effort_bad_verify": eff_bad(nom_ver),
+            "nominal_infeasible_verify": ver2.violations,
+            "retuned_worst_plant": own[-1].objective if worst_i is not None else math.nan,
+            "worst_plant": labels[worst_i] if worst_i is not None else "",
+            "price_worst_pct": 100 * (rob_on[-1] / own[-1].objective - 1) if worst_i is not None else math.nan,
+            "price_mean_pct": 100 * sum(prices) / len(prices) if prices else math.nan,
+            "price_max_pct": 100 * max(prices) if prices else math.nan,
+            "retuned_infeasible": sum(not o.feasible for o in own),
+        }
+    return out
+
+
+def table(res: dict) -> str:
+    n, nv = res["members"], res["verify"]
+    lines = [
+        f"# Robust tuning: DC motor, +-20 % on J, b, K, R, L ({n} members; verified on {nv} further plants)",
+        "",
+        f"{datetime.date.today()} · Python {platform.python_version()} · {platform.machine()} · problems/"
+        "dc_motor_robust.toml (GM >= 4.5 dB, PM >= 20 deg, peak |u| <= 10/3 on a 15 % step, stability; worst-case "
+        "ISE). Verification: 256 Latin-hypercube plants of the box (seed independent of the set's) + its 32 "
+        "corners, each certified exactly (certify fidelity). CPU seconds of one run each, members in series.",
+        "",
+        "| family | design | C(s) | worst ISE on the set | worst ISE on the verification plants | constraints "
+        "on the verification plants | refine rounds | CPU s |",
+        "|---|---|---|---:|---:|---|---:|---:|",
+    ]
+    for fam, r in res["families"].items():
+        rr = r["robust"]
+        v = rr.verification
+        lines.append(f"| {fam} | robust (worst, {len(rr.problem.plant_set)} members after refine) | "
+                     f"{rr.result.controller} | {r['robust_worst_set']:.6f} | {r['robust_worst_verify']:.6f} | "
+                     f"{'no violation' if v is None or v.ok else str(v.violations) + ' plants violate'}; "
+                     + ", ".join(f"worst {m} {val:.4g}" for m, (val, _) in (v.worst.items() if v else ())
+                                 if m != "objective")
+                     + f" | {rr.rounds} | {r['t_robust']:.1f} |")
+        lines.append(f"| {fam} | nominal-tuned (seed problem optimum) | {r['nominal'].controller} | "
+                     f"{r['nominal_worst_set']:.6f} | {r['nominal_worst_verify']:.6f} | effort limit violated on "
+                     f"{r['nominal_effort_bad_set']} of {len(rr.problem.plant_set)} set members and "
+                     f"{r['nominal_effort_bad_verify']} of {nv} verification plants "
+                     f"({r['nominal_infeasible_verify']} infeasible in all) | - | {r['t_nominal']:.1f} |")
+    lines += ["", "Price of robustness (robust design's ISE over the per-plant re-tuned optimum, each plant certified):",
+              "", "| family | worst verification plant | its re-tuned ISE | robust ISE there | price | mean price "
+                  "over the set's members | largest over the members |", "|---|---|---:|---:|---:|---:|---:|"]
+    for fam, r in res["families"].items():
+        lines.append(f"| {fam} | {r['worst_plant']} | {r['retuned_worst_plant']:.6f} | {r['robust_worst_verify']:.6f}"
+                     f" | {r['price_worst_pct']:.1f} % | {r['price_mean_pct']:.1f} % | {r['price_max_pct']:.1f} % |")
+    lines += ["", "Time of the tune alone (no verification) next to one nominal tune in the same run (CPU s):", "",
+              "| family | robust tune, first round | members | nominal tune | ratio |", "|---|---:|---:|---:|---:|"]
+    for fam, r in res["families"].items():
+        lines.append(f"| {fam} | {r['t_tune']:.1f} | {n} | {r['t_nominal']:.1f} | {r['t_tune'] / r['t_nominal']:.1f} |")
+    notes = []
+    for fam, r in res["families"].items():
+        for note in r["robust"].notes:
+            notes.append(f"- {fam}: {note}")
+        if r["retuned_infeasible"]:
+            notes.append(f"- {fam}: {r['retuned_infeasible']} re-tuned plant(s) had no certified design (left out "
+                         "of the price)")
+    if notes:
+        lines += ["", "Notes:", ""] + notes
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--members", type=int, default=None, help="the first K members of the set (development)")
+    ap.add_argument("--verify", type=int, default=256)
+    ap.add_argument("--family", choices=["fopi", "pi"], default=None)
+    a = ap.parse_args(argv)
+    fams = (a.family,) if a.family else ("fopi", "pi")
+    res = run(a.members, a.verify, fams, log=lambda s: print(s, file=sys.stderr, flush=True))
+    text = table(res)
+    print(text)
+    if a.members is None and a.verify == 256 and a.family is None:
+        OUT.parent.mkdir(parents=True, exist_ok=True)
+        OUT.write_text(text)
+        print(f"wrote {OUT}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
