@@ -257,3 +257,29 @@ def test_rounding_noise_band_is_an_error_and_a_double_root_is_not():
     got = positive_roots(list(np.poly([1.0, 1.0, 2.0])[::-1]), range(4))
     assert time.monotonic() - t0 < 1.0
     assert np.any(np.abs(got - 2.0) < 1e-12) and np.all(np.abs(got - 1.0) < 1e-6) | (np.abs(got - 2.0) < 1e-12)
+
+
+def test_one_sign_change_root_agrees_with_the_certified_cells():
+    """One sign change (Descartes: exactly one simple root): the fast path's root is the cells' root to
+    rounding; powers closer than SINGLE_ROOT_GAP across the change go to the cells."""
+    from autotune.analysis import expsum
+
+    rng = np.random.default_rng(11)
+    checked = 0
+    for _ in range(400):
+        p = sorted(set(np.round(rng.uniform(0.0, 8.0, int(rng.integers(3, 8))), 6).tolist()))
+        if len(p) < 3:
+            continue
+        j = int(rng.integers(1, len(p)))
+        c = [float(10 ** rng.uniform(-8, 8)) * (1 if i < j else -1) for i in range(len(p))]
+        c, p = merge(c, p)
+        one = expsum._single_root(c, p)
+        cells = expsum._certified_grid_roots(c, p)
+        cells = cells if cells is not None else expsum._log_roots(c, p)
+        assert len(cells) == 1
+        assert abs(one - cells[0]) <= 4e-15 * (1 + abs(cells[0]))
+        checked += 1
+    assert checked > 300
+    assert expsum._single_root([1.0, 2.0, -1.0], [0.0, 1.0, 1.0 + 1e-7]) is None
+    x = positive_log_roots([1.0, 2.0, -1.0], [0.0, 1.0, 1.0 + 1e-7])  # the cells decide that one
+    assert x.size == 1 and abs(x[0] * 1e-7 - math.log(2.0)) < 1e-9  # e^-x h = e^-x + 2 - e^(1e-7 x) = 0

@@ -27,11 +27,12 @@ coefficients in double precision: that is an AnalysisError too, not a guess.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
-from autotune.analysis.lazy_scipy import brentq   # scipy.optimize on first use, not at import
 
+from autotune.analysis.brent import brent_root
 from autotune.errors import AnalysisError
 
 #: log of the largest and smallest w that positive_roots returns as a float
@@ -113,10 +114,23 @@ def positive_log_roots(coefs, powers) -> np.ndarray:
     c, p = _checked(coefs, powers)
     if len(c) < 2 or sign_changes(c) == 0:
         return np.empty(0)
+    limits = (MAX_ROUND_ELEMENTS, MAX_GRID_ELEMENTS, MAX_ROUNDS, MAX_RECURSION_EVALS)
+    return np.array(_merged_log_roots(tuple(c), tuple(p), limits))
+
+
+@functools.lru_cache(maxsize=512)
+def _merged_log_roots(c: tuple, p: tuple, limits: tuple) -> tuple[float, ...]:
+    """:func:`positive_log_roots` of merged terms, memoised by content and work limits (stability and margins
+    ask for the same parts: ``axis_roots(Q)`` and ``arg_increment(Q)`` both isolate the roots of ``Im Q(jw)``)."""
+    c, p = list(c), list(p)
     if len(c) == 2:
-        return np.array(_log_roots(c, p))
+        return tuple(_log_roots(c, p))
+    if sign_changes(c) == 1:
+        one = _single_root(c, p)
+        if one is not None:
+            return (one,)
     fast = _certified_grid_roots(c, p)
-    return np.array(fast if fast is not None else _log_roots(c, p))
+    return tuple(fast if fast is not None else _log_roots(c, p))
 
 
 def positive_roots(coefs, powers) -> np.ndarray:
@@ -132,10 +146,34 @@ def positive_roots(coefs, powers) -> np.ndarray:
 
 
 def _brent(f, a: float, b: float, xtol: float) -> float:
-    try:
-        return brentq(f, a, b, xtol=xtol, rtol=8.9e-16, maxiter=200)
+    try:  # scipy's brentq iteration without its per-call overhead (the same points and root, to the bit)
+        return brent_root(f, a, b, xtol=xtol, rtol=8.9e-16, maxiter=200)
     except (RuntimeError, ValueError) as exc:  # no convergence in 200 steps, or a NaN from garbage input
         raise AnalysisError(f"root isolation: Brent's method failed on [{a:.6g}, {b:.6g}] in log w ({exc})") from None
+
+
+#: the fast path of one sign change needs the powers either side of it at least this far apart
+SINGLE_ROOT_GAP = 1e-6
+
+
+def _single_root(c: list[float], p: list[float]) -> float | None:
+    """The one root when the coefficients (ascending powers) change sign once, else None.
+
+    Descartes' rule: exactly one positive root, and a simple one. It is also well conditioned: with
+    ``p_m`` between the last power before the sign change and the first after it, ``e^(-p_m x) h(x)`` is
+    the decreasing sum of the terms before minus the increasing sum of those after (or the reverse), so
+    its slope is at least ``min |p_k - p_m|`` times the sum of the term magnitudes. Brent's method on the
+    whole enclosure of :func:`log_root_bounds` (the signs at its ends are those of the end terms) refines
+    it as the grid's cells would. None (the grid decides) when the powers either side of the change are
+    closer than :data:`SINGLE_ROOT_GAP` (the root then moves by ``eps / gap`` under rounding).
+    """
+    k = next(i for i in range(1, len(c)) if (c[i] > 0) != (c[0] > 0))
+    if p[k] - p[k - 1] < SINGLE_ROOT_GAP:
+        return None
+    x_lo, x_hi = log_root_bounds(c, p)
+    q = [pk - p[0] for pk in p]
+    las = [math.log(abs(ck)) for ck in c]
+    return _brent(lambda t: _scaled(c, las, q, t), x_lo - 0.5, x_hi + 0.5, 1e-15)
 
 
 def _certified_grid_roots(c: list[float], p: list[float], per_decade: int = 8, rounds: int = MAX_ROUNDS):

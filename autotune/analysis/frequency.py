@@ -147,6 +147,8 @@ def convolution_loss(p: QuasiPolynomial, q: QuasiPolynomial) -> float:
     ``sum |p_i q_j|`` over ``|sum p_i q_j j^(i-j)|`` times ``(terms + 1) u`` for each power, the
     worst over powers with a non-zero coefficient; 0 for at most one term per power.
     """
+    if len(p.terms) * len(q.terms) <= SMALL_PAIRS:
+        return _convolution_loss_small(p, q)
     keys, inv, re, im, k, _ = _pair_table(p, q)
     if np.any(k == 0.0) or not np.all(np.isfinite(k)):  # a product under- or overflows: the convolution is
         return math.inf                                    # not trustworthy as formed
@@ -158,6 +160,42 @@ def convolution_loss(p: QuasiPolynomial, q: QuasiPolynomial) -> float:
         ok = (cnt >= 2) & (part != 0.0)
         if ok.any():
             worst = max(worst, float(np.max((cnt[ok] + 1) * U * mag[ok] / np.abs(part[ok]))))
+    return worst
+
+
+#: products of at most this many term pairs are tabulated in plain Python (:func:`_convolution_loss_small`)
+SMALL_PAIRS = 64
+_J_POWERS = ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))
+
+
+def _convolution_loss_small(p: QuasiPolynomial, q: QuasiPolynomial) -> float:
+    """:func:`convolution_loss` for a few terms, pair by pair in plain Python: the same keys (``np.round`` to 12
+    digits is ``rint(x 1e12) / 1e12``), the same sums in the same order; ``j^d`` of a fractional d by ``math``'s
+    cos and sin (numpy's may differ by an ulp)."""
+    acc: dict[float, list] = {}
+    half_pi = np.pi / 2
+    for ti in p.terms:
+        for tj in q.terms:
+            k = ti.coef * tj.coef  # Python floats: an overflow is inf, an underflow 0, no exception
+            if k == 0.0 or not math.isfinite(k):  # a product under- or overflows: not trustworthy as formed
+                return math.inf
+            d = ti.order - tj.order
+            kd = round(d)
+            cr, ci = _J_POWERS[int(kd) % 4] if abs(d - kd) < 1e-12 else (math.cos(d * half_pi), math.sin(d * half_pi))
+            key = round((ti.order + tj.order) * 1e12) / 1e12
+            a = acc.get(key)
+            if a is None:
+                a = acc[key] = [0.0, 0.0, 0.0, 0]
+            a[0] += 0.0 if cr == 0.0 else k * cr
+            a[1] += 0.0 if ci == 0.0 else k * ci
+            a[2] += abs(k)
+            a[3] += 1
+    worst = 0.0
+    for sre, sim, mag, cnt in acc.values():
+        if cnt >= 2:
+            for part in (sre, sim):
+                if part != 0.0:
+                    worst = max(worst, (cnt + 1) * U * mag / abs(part))
     return worst
 
 

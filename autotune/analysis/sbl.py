@@ -16,12 +16,16 @@ deepest interior point. ``contains`` is always the exact test, never the picture
 
 from __future__ import annotations
 
+import cmath
 import math
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
-from autotune.analysis.lazy_scipy import minimize_scalar, ndimage   # loaded on first use, not at import
+from autotune.analysis.lazy_scipy import ndimage   # loaded on first use, not at import
 
+from autotune.analysis.brent import brent_root
 from autotune.analysis.frequency import analysis_band
 from autotune.analysis.local_taylor import integer_coefs
 from autotune.analysis.stability import closed_loop_stability
@@ -39,6 +43,10 @@ MAX_PER_DECADE = 10_000  # boundary-curve samples per decade of w
 MAX_CURVE_SAMPLES = 2_000_000  # boundary-curve samples in all (16 MB per array)
 MAX_RASTER_STEPS = 50_000_000  # pixels visited drawing the curves into the raster (a few seconds)
 MAX_CELLS = 2000  # cells of one window, each labelled by an exact stability test
+#: the plant's response on the boundary-curve samples is kept per (plant, per_decade), by content, for grids
+#: of at most this many samples (16 bytes each), at most SAMPLE_CACHE_ENTRIES of them (least recently used dropped)
+MAX_CACHED_SAMPLES = 1 << 16
+SAMPLE_CACHE_ENTRIES = 16
 
 
 @dataclass(frozen=True)
@@ -88,7 +96,13 @@ def complex_root_boundary(plant: FractionalTF, lam: float, w_rad_s, tester: Test
     lam = _validate_lam(lam)
     w = np.asarray(w_rad_s, dtype=float)
     with np.errstate(all="ignore"):
-        m = -1.0 / (tester.factor * plant.freqresp(w))
+        return _boundary_from_response(plant.freqresp(w), w, lam, tester)
+
+
+def _boundary_from_response(g_jw: np.ndarray, w: np.ndarray, lam: float, tester: Tester):
+    """:func:`complex_root_boundary` from the plant's response ``G(jw)`` at ``w`` (lam validated)."""
+    with np.errstate(all="ignore"):
+        m = -1.0 / (tester.factor * g_jw)
     x, y = m.real, m.imag
     s = math.sin(lam * math.pi / 2)
     ki = -y * w**lam / s
@@ -144,20 +158,61 @@ def _int_arg(name: str, value, lo: int, hi: int, why: str = "") -> int:
 
 
 def _frequency_samples(plant: FractionalTF, per_decade: int = 200) -> np.ndarray:
+    return _sample_grid(plant, per_decade)[0]
+
+
+def _sample_grid(plant: FractionalTF, per_decade) -> tuple[np.ndarray, tuple[int, float, float, int]]:
+    """The samples and what the sample limit is checked on: ``(per_decade, lo, hi, count)``."""
     per_decade = _int_arg("per_decade", per_decade, 2, MAX_PER_DECADE)
     lo, hi = analysis_band(plant.num.without_delay(), plant.den, extra=[1.0])
     lo, hi = min(lo, 1e-4), max(hi, 1e4)
     n = int(per_decade * math.log10(hi / lo))
     delays = plant.num.delays()
     n_delay = 20000 if delays and delays[-1] > 0 else 0
-    if n + n_delay > MAX_CURVE_SAMPLES:  # the band spans every break frequency: at most ~620 decades
-        raise ModelError(f"per_decade {per_decade}: the boundary curve over {math.log10(hi / lo):.0f} decades of w "
-                         f"needs {n + n_delay} samples; the limit is {MAX_CURVE_SAMPLES}")
+    need = (per_decade, lo, hi, n + n_delay)
+    _check_samples(*need)
     w = np.logspace(math.log10(lo), math.log10(hi), n)
     if n_delay:  # resolve the delay's phase roll up to 1e3 / tau
         tau = delays[-1]
         w = np.union1d(w, np.linspace(w[0], 1e3 / tau, n_delay))
-    return w
+    return w, need
+
+
+def _check_samples(per_decade: int, lo: float, hi: float, n: int) -> None:
+    if n > MAX_CURVE_SAMPLES:  # the band spans every break frequency: at most ~620 decades
+        raise ModelError(f"per_decade {per_decade}: the boundary curve over {math.log10(hi / lo):.0f} decades of w "
+                         f"needs {n} samples; the limit is {MAX_CURVE_SAMPLES}")
+
+
+_SAMPLES: OrderedDict = OrderedDict()
+_SAMPLES_LOCK = threading.Lock()
+
+
+def _plant_samples(plant: FractionalTF, per_decade) -> tuple[np.ndarray, np.ndarray]:
+    """``(w, G(jw))`` on :func:`_frequency_samples`, kept per (plant, per_decade) by content (read-only arrays):
+    a tuner asks for the curves at every lam it tries, and only the lam-dependent part of the curve changes.
+    The sample limit is checked on every call, cached or not."""
+    key = (plant, per_decade)
+    with _SAMPLES_LOCK:
+        hit = _SAMPLES.get(key)
+        if hit is not None:
+            _SAMPLES.move_to_end(key)
+    if hit is not None:
+        w, g_jw, need = hit
+        _check_samples(*need)
+        return w, g_jw
+    w, need = _sample_grid(plant, per_decade)
+    with np.errstate(all="ignore"):
+        g_jw = plant.freqresp(w)
+    if w.size > MAX_CACHED_SAMPLES:
+        return w, g_jw
+    w.setflags(write=False)
+    g_jw.setflags(write=False)
+    with _SAMPLES_LOCK:
+        _SAMPLES[key] = (w, g_jw, need)
+        while len(_SAMPLES) > SAMPLE_CACHE_ENTRIES:
+            _SAMPLES.popitem(last=False)
+    return w, g_jw
 
 
 def boundary_curves(plant: FractionalTF, lam: float, tester: Tester = Tester(),
@@ -166,8 +221,8 @@ def boundary_curves(plant: FractionalTF, lam: float, tester: Tester = Tester(),
     ``per_decade`` points per decade of w; distances refine on the exact curve anyway)."""
     lam = _validate_lam(lam)
     plant.require_proper("plant")
-    w = _frequency_samples(plant, per_decade)
-    kp, ki = complex_root_boundary(plant, lam, w, tester)
+    w, g_jw = _plant_samples(plant, per_decade)
+    kp, ki = _boundary_from_response(g_jw, w, lam, tester)
     ok = np.isfinite(kp) & np.isfinite(ki)
     curves = [BoundaryCurve("complex-root", kp[ok], ki[ok], w[ok])]
     ki_zero = real_root_ki(plant, lam, tester)
@@ -284,31 +339,89 @@ def _point_test(plant, lam, spec, kp, ki) -> tuple[bool, int]:
 
 
 def boundary_distance(curves, plant, lam, tester, kp: float, ki: float) -> float:
-    """Distance from (kp, ki) to the nearest of ``curves``, refined in w on complex-root curves."""
+    """Distance from (kp, ki) to the nearest of ``curves``, refined in w on complex-root curves.
+
+    A complex-root curve is located on its polyline (the nearest chord), then the distance is minimised on
+    the exact curve between the samples two before and three after that chord: where the slope of the squared
+    distance in ``log w`` changes sign from - to + between two samples, its root (Brent's method, to 1e-15 in
+    log w, on the exact derivative of the curve) is a local minimum; the answer is the smallest of those and
+    of every sample's distance (chords cut corners)."""
     best = math.inf
+    lam = float(lam)
     for c in curves:
         if c.kind == "real-root":
             best = min(best, abs(ki - float(c.ki[0])))
         elif c.kind == "infinite-root":
             best = min(best, abs(kp - c.kp[0]))
         elif c.kp.size >= 2:
-            # locate on the polyline, then minimise on the exact curve (chords cut corners)
             pts = np.stack([c.kp, c.ki], axis=1)
             a, b = pts[:-1], pts[1:]
             ab = b - a
             t = np.clip(np.einsum("ij,ij->i", np.array([kp, ki]) - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300), 0, 1)
             proj = a + t[:, None] * ab
             i = int(np.argmin(np.hypot(proj[:, 0] - kp, proj[:, 1] - ki)))
-            lo_w, hi_w = c.w_rad_s[max(i - 2, 0)], c.w_rad_s[min(i + 3, len(c.w_rad_s) - 1)]
-
-            def f(logw):
-                kpw, kiw = complex_root_boundary(plant, lam, np.exp(logw), tester)
-                return float(np.hypot(kpw - kp, kiw - ki))
-
-            r = minimize_scalar(f, bounds=(math.log(lo_w), math.log(hi_w)), method="bounded", options={"xatol": 1e-12})
             vertex = float(np.min(np.hypot(c.kp - kp, c.ki - ki)))
-            best = min(best, float(r.fun), vertex)
+            best = min(best, vertex, _exact_local_minimum(plant, lam, tester, c, i, kp, ki))
     return best
+
+
+def _exact_local_minimum(plant, lam: float, tester: Tester, c: BoundaryCurve, i: int, kp: float, ki: float) -> float:
+    """The smallest local minimum of the distance to the exact complex-root curve between samples
+    ``i - 2`` and ``i + 3`` (inf if none is bracketed there)."""
+    point = _curve_point_fn(plant, lam, tester)
+    xs = np.log(c.w_rad_s[max(i - 2, 0):min(i + 3, len(c.w_rad_s) - 1) + 1])
+
+    def slope(x):  # d/dx of half the squared distance
+        kpx, kix, dkp, dki = point(x)
+        return (kpx - kp) * dkp + (kix - ki) * dki
+
+    best = math.inf
+    try:
+        gs = [slope(float(x)) for x in xs]
+    except (OverflowError, ZeroDivisionError, ValueError):
+        return best
+    for x0, x1, g0, g1 in zip(xs[:-1], xs[1:], gs[:-1], gs[1:]):
+        if not (g0 < 0 <= g1 or g0 <= 0 < g1):
+            continue
+        try:
+            x = brent_root(slope, float(x0), float(x1), xtol=1e-15, maxiter=200)
+            kpx, kix, _, _ = point(x)
+        except (OverflowError, ZeroDivisionError, ValueError, RuntimeError):
+            continue  # a sample gap (non-finite response) or no convergence: the samples' distances stand
+        best = min(best, math.hypot(kpx - kp, kix - ki))
+    return best
+
+
+def _curve_point_fn(plant: FractionalTF, lam: float, tester: Tester):
+    """``x -> (Kp, Ki, dKp/dx, dKi/dx)`` on the exact complex-root curve at ``w = e^x`` (scalar, plain Python).
+
+    ``M = -1/(A G) = -D/(A N)``, ``w dM/dw = -(w D' N - D w N')/(A N^2)``; ``Kp = Re M + Im M cot(lam pi/2)``,
+    ``Ki = -Im M w^lam / sin(lam pi/2)``."""
+    num = [(t.coef, t.order, t.delay_s, cmath.exp(1j * t.order * math.pi / 2)) for t in plant.num.terms]
+    den = [(t.coef, t.order, t.delay_s, cmath.exp(1j * t.order * math.pi / 2)) for t in plant.den.terms]
+    f = tester.factor
+    s = math.sin(lam * math.pi / 2)
+    ct = math.cos(lam * math.pi / 2) / s
+
+    def value(terms, x, w):  # (P(jw), w dP/dw)
+        v = dv = 0j
+        for coef, a, tau, unit in terms:
+            term = coef * math.exp(a * x) * (unit * cmath.exp(-1j * w * tau) if tau else unit)
+            v += term
+            dv += term * (a - 1j * tau * w)
+        return v, dv
+
+    def point(x):
+        w = math.exp(x)
+        n, dn = value(num, x, w)
+        d, dd = value(den, x, w)
+        m = -d / (f * n)
+        dm = -(dd * n - d * dn) / (f * n * n)
+        wl = math.exp(lam * x)
+        return (m.real + m.imag * ct, -m.imag * wl / s,
+                dm.real + dm.imag * ct, -(dm.imag + lam * m.imag) * wl / s)
+
+    return point
 
 
 def _clip(u: np.ndarray, v: np.ndarray, n_rows: int, n_cols: int) -> tuple[np.ndarray, np.ndarray]:
