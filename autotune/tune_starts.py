@@ -17,12 +17,17 @@ Per lam the candidates are the feasible pixel with the lowest grid ISE (when the
 weighted sum of ISE terms) and the deepest feasible pixel (the one farthest from every
 boundary in raster units); without a feasible pixel, the stable pixel closest to meeting the
 specs. Bounded work: ``RESOLUTION``^2 pixels, ``MAX_SEGMENT_STEPS`` pixels drawn,
-``MAX_CELL_TESTS`` exact tests and ``N_W`` frequencies per lam, all fixed before the work.
+``MAX_CELL_TESTS`` exact tests and ``N_W`` frequencies per lam, all fixed before the work; the grid
+checks run in real arithmetic on blocks of ``PIXEL_CHUNK`` pixels (squared moduli, the phase only at
+the crossings), on the pixels that meet the Kp limit. The result is kept by content of its inputs
+(at most ``MAX_CACHED`` results): a batch re-tunes one plant with several strategies.
 """
 
 from __future__ import annotations
 
 import math
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,6 +36,7 @@ from scipy import ndimage
 from autotune.analysis.frequency import analysis_band
 from autotune.analysis.sbl import BoundaryCurve, _clip, boundary_curves, complex_root_boundary
 from autotune.analysis.stability import closed_loop_stability
+from autotune.analysis.threads import blas_single_threaded
 from autotune.errors import AnalysisError, ModelError
 from autotune.models.controllers import FOPID, loop
 from autotune.problem import Problem
@@ -42,7 +48,7 @@ MAX_CELL_TESTS = 20
 MAX_SEGMENT_STEPS = 4_000_000
 N_W = 560
 GRID_STRIDE = 3  # the grid checks run on every 3rd pixel each way: at most (RESOLUTION / 3)^2 = 2809 pixels
-PIXEL_CHUNK = 1024  # pixels per vectorised block (N_W complex values each)
+PIXEL_CHUNK = 128  # pixels per vectorised block (N_W values per array: the block stays in cache)
 #: the SBL scan that backs a "no stabilising design in the box" verdict: vertical lines, events, exact tests
 SCAN_LINES = 120
 SCAN_MAX_EVENTS = 400
@@ -135,49 +141,66 @@ def _lams(problem: Problem) -> list[float]:
 
 
 def _grid_checks(kp, ki, lam, w, g_jw, spec, ise_terms):
-    """Per pixel: meets the grid specs, min |1 + L|, grid objective (nan when the objective is no ISE sum)."""
-    jw_lam = (1j * w) ** (-lam)
-    ok = np.ones(kp.size, bool)
-    dmin = np.empty(kp.size)
-    obj = np.full(kp.size, math.nan)
+    """Per pixel: meets the grid specs, min |1 + L|, grid objective (nan when the objective is no ISE sum).
+
+    ``L = Kp G + Ki (jw)^-lam G`` in real arithmetic: its real and imaginary parts are each one
+    (pixels x 2) @ (2 x frequencies) product, the tests use ``|1 + L|^2`` and ``|L|^2`` (no square
+    roots), the phase is computed only at the samples where ``|L| - 1`` changes sign, the ISE's
+    trapezoid rule is one matrix-vector product with ``1 / |1 + L|^2``."""
+    b_jw = (1j * w) ** (-lam) * g_jw
+    re_, im_ = np.vstack([g_jw.real, b_jw.real]), np.vstack([g_jw.imag, b_jw.imag])
+    finite = bool(np.all(np.isfinite(re_)) and np.all(np.isfinite(im_)))
+    gains = np.column_stack([kp, ki])
+    ok, d2min, obj = np.ones(kp.size, bool), np.empty(kp.size), np.full(kp.size, math.nan)
+    ms2 = 1.0 / spec["ms"] ** 2 if math.isfinite(spec["ms"]) else -math.inf
+    gm2 = 10 ** (spec["gm_db"] / 10.0)  # the gain-margin factor A, squared
     lw = np.log(w)
+    trap = 0.5 * (np.append(lw[1:], lw[-1]) - np.insert(lw[:-1], 0, lw[0]))  # trapezoid weights in ln w
+    # the ISE integrand in d ln w: |E|^2 w = num / (w |1 + L|^2), num = 1 (setpoint) or |G|^2 (load)
+    nums = [(np.ones(w.size) if which == "setpoint" else np.abs(g_jw) ** 2) / w for which, _ in ise_terms]
+    weights = sum(weight * num * trap for (_, weight), num in zip(ise_terms, nums)) if ise_terms else None
     for a in range(0, kp.size, PIXEL_CHUNK):
         b = min(a + PIXEL_CHUNK, kp.size)
         with np.errstate(all="ignore"):
-            L = (kp[a:b, None] + ki[a:b, None] * jw_lam[None, :]) * g_jw[None, :]
-            one = 1.0 + L
-            dist = np.abs(one)
-        dmin[a:b] = np.nanmin(np.where(np.isfinite(dist), dist, np.inf), axis=1)
-        good = np.isfinite(dmin[a:b])
-        if math.isfinite(spec["ms"]):
-            good &= dmin[a:b] >= 1.0 / spec["ms"]
-        mag = np.abs(L)
+            lr = gains[a:b] @ re_
+            li = gains[a:b] @ im_
+            li2 = li * li
+            d2 = lr + 1.0
+            d2 *= d2
+            d2 += li2  # |1 + L|^2
+            m = d2.min(axis=1) if finite else np.fmin.reduce(d2, axis=1)  # a non-finite sample is left out
+        m[np.isnan(m)] = math.inf
+        d2min[a:b] = m
+        good = np.isfinite(m) & (m >= ms2)
+        if spec["pm_deg"] > 0 or spec["gm_db"] > 0:
+            with np.errstate(all="ignore"):
+                m2 = lr * lr
+                m2 += li2  # |L|^2
         if spec["pm_deg"] > 0:  # no gain crossover with a phase margin in [0, pm)
-            cross = (mag[:, :-1] - 1.0) * (mag[:, 1:] - 1.0) <= 0
-            pm = np.remainder(np.angle(L[:, :-1], deg=True), 360.0) - 180.0
-            good &= ~np.any(cross & (pm >= 0) & (pm < spec["pm_deg"]), axis=1)
+            above = m2 > 1.0  # rows, columns of the crossings (np.nonzero of 2-D: ~10x slower)
+            r, c = np.divmod(np.flatnonzero(above[:, :-1] != above[:, 1:]), w.size - 1)
+            pm = np.remainder(np.degrees(np.arctan2(li[r, c], lr[r, c])), 360.0) - 180.0
+            good[r[(pm >= 0) & (pm < spec["pm_deg"])]] = False
         if spec["gm_db"] > 0:  # no phase crossover with 1/A < |L| < A (a gain in [1/A, A] keeps it stable)
-            A = 10 ** (spec["gm_db"] / 20.0)
-            im = L.imag
-            cross = (im[:, :-1] * im[:, 1:] <= 0) & (L.real[:, :-1] < 0)
-            good &= ~np.any(cross & (mag[:, :-1] > 1.0 / A) & (mag[:, :-1] < A), axis=1)
+            up = li > 0
+            r, c = np.divmod(np.flatnonzero(up[:, :-1] != up[:, 1:]), w.size - 1)
+            mc = m2[r, c]
+            good[r[(lr[r, c] < 0) & (mc > 1.0 / gm2) & (mc < gm2)]] = False
         ok[a:b] = good
         if ise_terms:
-            total = np.zeros(b - a)
-            for which, weight in ise_terms:
-                with np.errstate(all="ignore"):
-                    e2 = np.abs((1.0 if which == "setpoint" else g_jw[None, :]) / (1j * w[None, :] * one)) ** 2
-                    y = e2 * w[None, :]  # integrand in d ln w
-                    val = np.sum(0.5 * (y[:, 1:] + y[:, :-1]) * np.diff(lw)[None, :], axis=1) / math.pi
+            with np.errstate(all="ignore"):
+                inv = 1.0 / d2
+                total = inv @ weights
+                for (_, weight), num in zip(ise_terms, nums):
+                    y0, y1 = num[0] * inv[:, 0], num[1] * inv[:, 1]
                     # tails: high |E|^2 ~ c / w^2 and low |E|^2 w ~ c w^p, p = 2 lam - 1 (> 0 for a finite ISE)
                     # the low tail's exponent from the first two samples (the asymptote 2 lam - 1 is reached
                     # only where Ki |G(0)| w^-lam dominates 1 + Kp G(0), far below the band for small Ki)
-                    slope = np.log(y[:, 1] / y[:, 0]) / (lw[1] - lw[0])
-                    low = np.where(slope > 0.05, y[:, 0] / np.maximum(slope, 0.05), np.inf) if lam > 0.5 else np.inf
-                    val += (y[:, -1] + low) / math.pi
-                total += weight * val
-            obj[a:b] = total
-    return ok, dmin, obj
+                    slope = np.log(y1 / y0) / (lw[1] - lw[0])
+                    low = np.where(slope > 0.05, y0 / np.maximum(slope, 0.05), np.inf) if lam > 0.5 else np.inf
+                    total += weight * (num[-1] * inv[:, -1] + low)
+            obj[a:b] = total / math.pi
+    return ok, np.sqrt(d2min), obj
 
 
 #: samples of a delayed plant's complex-root curve (32 per delay period, up to where it leaves the box for good)
@@ -272,8 +295,13 @@ def _lam_starts(plant, lam, box, w, g_jw, spec, ise_terms, per_lam):
     rows_s, cols_s = np.nonzero(sub)
     rows, cols = rows_s * stride, cols_s * stride
     kp, ki = kp_axis[cols], ki_axis[rows]
-    ok, dmin, obj = _grid_checks(kp, ki, lam, w, g_jw, spec, ise_terms if lam > 0.5 else [])
-    ok &= kp <= spec["kp_max"]
+    # the necessary Kp limit first: the grid checks run on the pixels that meet it (on all when none does,
+    # for the stable pixel closest to the specs)
+    within = kp <= spec["kp_max"]
+    run = within if within.any() else np.ones(kp.size, bool)
+    ok, dmin, obj = np.zeros(kp.size, bool), np.full(kp.size, math.nan), np.full(kp.size, math.nan)
+    ok[run], dmin[run], obj[run] = _grid_checks(kp[run], ki[run], lam, w, g_jw, spec, ise_terms if lam > 0.5 else [])
+    ok &= within
     if not ok.any():
         near = np.where(kp <= spec["kp_max"], dmin, -np.inf)
         j = int(np.argmax(near))
@@ -301,19 +329,45 @@ def _lam_starts(plant, lam, box, w, g_jw, spec, ise_terms, per_lam):
                             "of the stable SBL cells", float(obj[j]), 1.0 / dmin[j]) for j, why in picks[:per_lam]]
 
 
+#: design_starts results kept, by content of (plant, design box, lam values, specs, objective terms, per_lam);
+#: a batch tunes one plant with several strategies (least recently used dropped)
+MAX_CACHED = 32
+_CACHE: OrderedDict = OrderedDict()
+_CACHE_LOCK = threading.Lock()
+
+
+@blas_single_threaded
 def design_starts(problem: Problem, per_lam: int = 2) -> tuple[list[Start], list[str]]:
     """Candidate starts from the SBL's labelled stable cells (best guesses first), and notes on what was done.
 
-    Empty when the design space has no two free gains, or no stable cell was found in the raster."""
+    Empty when the design space has no two free gains, or no stable cell was found in the raster. The
+    result depends only on the plant, the kp/ki box, the lam values, the raster's specs and the ISE terms:
+    it is kept by that content (at most ``MAX_CACHED`` results) and shared by later calls (Starts are frozen)."""
     d = problem.design
     (k0, k1), (i0, i1) = d.bound_of("kp"), d.bound_of("ki")
     if not (k1 > k0 and i1 > i0):
         return [], ["SBL starts need kp and ki free"]
-    plant = problem.plant
     spec = _specs(problem)
     parts = problem.objective_parts()
-    ise_terms = ([(m.split("_")[1], w) for m, w in parts] if parts and all(m in ("ise_setpoint", "ise_load")
-                                                                           for m, _ in parts) else [])
+    ise_terms = (tuple((m.split("_")[1], float(w)) for m, w in parts)
+                 if parts and all(m in ("ise_setpoint", "ise_load") for m, _ in parts) else ())
+    key = (problem.plant, (float(k0), float(k1)), (float(i0), float(i1)), tuple(_lams(problem)),
+           tuple(sorted(spec.items())), ise_terms, int(per_lam))
+    with _CACHE_LOCK:
+        hit = _CACHE.get(key)
+        if hit is not None:
+            _CACHE.move_to_end(key)
+            return list(hit[0]), list(hit[1])
+    out, notes = _design_starts(problem.plant, ((k0, k1), (i0, i1)), _lams(problem), spec, list(ise_terms), per_lam)
+    with _CACHE_LOCK:
+        _CACHE[key] = (tuple(out), tuple(notes))
+        while len(_CACHE) > MAX_CACHED:
+            _CACHE.popitem(last=False)
+    return list(out), list(notes)
+
+
+def _design_starts(plant, box, lams, spec, ise_terms, per_lam) -> tuple[list[Start], list[str]]:
+    """:func:`design_starts` on its content: the raster of ``box`` at each lam, zoomed where no pixel meets the specs."""
     n0, d0, _ = plant.split_delay()
     w_lo, w_hi = analysis_band(n0, d0, extra=[1.0])
     w_lo, w_hi = max(w_lo, 1e-5), min(w_hi, 1e6)
@@ -324,10 +378,10 @@ def design_starts(problem: Problem, per_lam: int = 2) -> tuple[list[Start], list
     out: list[Start] = []
     notes: list[str] = []
     fallback: list[Start] = []
-    for lam in _lams(problem):
-        box = ((k0, k1), (i0, i1))
+    for lam in lams:
+        zoom = box
         for level in range(ZOOM_LEVELS + 1):
-            got = _lam_starts(plant, lam, box, w, g_jw, spec, ise_terms, per_lam)
+            got = _lam_starts(plant, lam, zoom, w, g_jw, spec, ise_terms, per_lam)
             if got[0] == "none":
                 notes.append(got[1])
                 break
@@ -337,7 +391,7 @@ def design_starts(problem: Problem, per_lam: int = 2) -> tuple[list[Start], list
             if level == ZOOM_LEVELS:  # still no pixel meets the specs: the stable pixel closest to them
                 fallback.append(got[1])
                 break
-            box = got[2]  # zoom into the stable pixels closest to the specs
+            zoom = got[2]  # zoom into the stable pixels closest to the specs
     # best grid objective first, then the rest; the fallbacks (no pixel met the specs) last
     out.sort(key=lambda s: (not math.isfinite(s.grid_objective), s.grid_objective if math.isfinite(s.grid_objective)
                             else 0.0))

@@ -23,7 +23,8 @@ from autotune.evaluation import evaluate
 from autotune.io.problem_file import load_problem_dict
 from autotune.models.controllers import FOPID, loop
 from autotune.tune import tune
-from autotune.tune_starts import MAX_CELL_TESTS, RESOLUTION, _stable_mask, _symlog, design_starts
+import autotune.tune_starts as ts
+from autotune.tune_starts import MAX_CELL_TESTS, RESOLUTION, _grid_checks, _stable_mask, _symlog, design_starts
 
 from tests.bad_input_cases.tuning import _problem
 
@@ -90,6 +91,74 @@ def test_sbl_starts_respect_the_peak_u_necessary_condition():
                                    constraints=[("ms", "<=", 1.6), ("u_peak_setpoint", "<=", 0.5)]))
     starts, _ = design_starts(p)
     assert starts and all(s.controller.kp <= 0.5 for s in starts)
+
+
+def _grid_checks_complex(kp, ki, lam, w, g_jw, spec, ise_terms):
+    """The grid checks written directly in complex arithmetic (abs, angle at every sample): the reference."""
+    L = (kp[:, None] + ki[:, None] * (1j * w[None, :]) ** (-lam)) * g_jw[None, :]
+    one, mag = 1.0 + L, np.abs(L)
+    dmin = np.abs(one).min(axis=1)
+    ok = dmin >= 1.0 / spec["ms"]
+    cross = (mag[:, :-1] - 1.0) * (mag[:, 1:] - 1.0) <= 0
+    pm = np.remainder(np.angle(L[:, :-1], deg=True), 360.0) - 180.0
+    ok &= ~np.any(cross & (pm >= 0) & (pm < spec["pm_deg"]), axis=1)
+    A = 10 ** (spec["gm_db"] / 20.0)
+    cross = (L.imag[:, :-1] * L.imag[:, 1:] <= 0) & (L.real[:, :-1] < 0)
+    ok &= ~np.any(cross & (mag[:, :-1] > 1.0 / A) & (mag[:, :-1] < A), axis=1)
+    lw = np.log(w)
+    obj = np.zeros(kp.size)
+    for which, weight in ise_terms:
+        y = np.abs((1.0 if which == "setpoint" else g_jw[None, :]) / (1j * w[None, :] * one)) ** 2 * w[None, :]
+        val = np.sum(0.5 * (y[:, 1:] + y[:, :-1]) * np.diff(lw)[None, :], axis=1)
+        slope = np.log(y[:, 1] / y[:, 0]) / (lw[1] - lw[0])
+        obj += weight * (val + y[:, -1] + np.where(slope > 0.05, y[:, 0] / np.maximum(slope, 0.05), np.inf)) / math.pi
+    return ok, dmin, obj
+
+
+@pytest.mark.parametrize("expr,lam", [("1/(s + 1)^3", 0.8), ("1/(s + 1)^3", 1.3), ("(1 - s)/(s + 1)^2", 1.0)])
+def test_grid_checks_in_real_arithmetic_match_the_complex_formulas(expr, lam):
+    """Squared moduli, the phase only at the crossings, the trapezoid as a matrix-vector product, blocks of
+    PIXEL_CHUNK pixels: the same verdicts as the complex formulas on pixels spread over the stable and
+    unstable parts of the plane (each test, Ms, PM and GM, rejecting some), min |1 + L| and the ISE to 1e-12."""
+    p = ms_problem(expr, "pi")
+    w = np.geomspace(1e-3, 1e2, 400)
+    g = p.plant.freqresp(w)
+    rng = np.random.default_rng(3)
+    kp, ki = 10.0 ** rng.uniform(-3, 1.3, 700), 10.0 ** rng.uniform(-3, 1.3, 700)
+    spec = {"ms": 1.6, "gm_db": 6.0, "pm_deg": 45.0, "kp_max": math.inf}
+    terms = [("setpoint", 1.0), ("load", 0.5)]
+    ok, dmin, obj = _grid_checks(kp, ki, lam, w, g, spec, terms)
+    ok_ref, dmin_ref, obj_ref = _grid_checks_complex(kp, ki, lam, w, g, spec, terms)
+    assert np.array_equal(ok, ok_ref)
+    assert 50 < ok.sum() < kp.size - 50
+    for only in ({"gm_db": 0.0, "pm_deg": 0.0}, {"ms": math.inf, "gm_db": 0.0}, {"ms": math.inf, "pm_deg": 0.0}):
+        one = dict(spec, **only)  # each test alone: the reference's verdicts, and it rejects some pixels
+        alone = _grid_checks(kp, ki, lam, w, g, one, [])[0]
+        assert np.array_equal(alone, _grid_checks_complex(kp, ki, lam, w, g, one, [])[0])
+        assert 20 < kp.size - alone.sum() < kp.size - 20
+    np.testing.assert_allclose(dmin, dmin_ref, rtol=1e-12)
+    fin = np.isfinite(obj_ref)
+    assert fin.sum() > 300 and np.array_equal(np.isfinite(obj), fin)
+    np.testing.assert_allclose(obj[fin], obj_ref[fin], rtol=1e-10)
+
+
+def test_design_starts_are_kept_by_content(monkeypatch):
+    """A second call with the same plant, box and specs returns the kept starts without drawing a raster; a
+    different Ms limit, plant or box is computed afresh; the store stays within MAX_CACHED."""
+    calls = []
+    real = ts._design_starts
+    monkeypatch.setattr(ts, "_design_starts", lambda *a: calls.append(a) or real(*a))
+    monkeypatch.setattr(ts, "MAX_CACHED", 2)
+    ts._CACHE.clear()
+    p = ms_problem("1/(s + 1)^3", "pi")
+    first = design_starts(p)
+    again = design_starts(ms_problem("1/(s + 1)^3", "pi"))  # another Problem object, the same content
+    assert len(calls) == 1 and again == first and again[0] is not first[0]
+    design_starts(ms_problem("1/(s + 1)^3", "pi", ms=1.6))
+    design_starts(ms_problem("1/(s + 2)^3", "pi"))
+    assert len(calls) == 3 and len(ts._CACHE) == 2
+    design_starts(p)  # dropped as the least recently used: computed again, the same starts
+    assert len(calls) == 4 and design_starts(p) == first and len(calls) == 4
 
 
 def test_warm_start_from_the_neighbouring_case():
