@@ -11,7 +11,11 @@ computed (NaN) and why.
 Strategy kinds (``strategy.kind`` / ``strategy.spec``, see :data:`SPEC_KEYS`):
 
 - ``tune``: :func:`autotune.tune.tune` on this plant (``family``, ``solver``, ``starts``, ``seed``,
-  ``polish``); the row is its certificate.
+  ``polish``); the row is its certificate. ``warm_start = "nominal"``: the strategy is tuned once on the
+  nominal plant first (the same job as kind ``nominal``), and each case's tune starts from that optimum
+  (``tune(..., warm_start=...)``: a local solver starts there alone when the search finds it feasible, else
+  the SBL starts are evaluated too, as for a cold start); the row's notes say so. Every case starts from
+  the same point, so the rows do not depend on the order in which the cases run.
 - ``relay``: the problem's ``[relay]`` experiment on this plant (:func:`relay_test`), then the PI of
   ``rule`` (:data:`autotune.analysis.relay.RULE_NAMES`, default ``ziegler_nichols``) from the
   describing-function Ku = 4h/(pi a) and the measured period. A relay that does not settle raises
@@ -49,12 +53,23 @@ STR_COLUMNS = ("strategy", "status", "solver_status", "error", "method", "notes"
 KINDS = ("tune", "relay", "fixed", "nominal")
 #: The keys each strategy kind accepts (``None``: required).
 SPEC_KEYS = {
-    "tune": {"family": None, "solver": "nlopt:LN_COBYLA", "starts": 1, "seed": 0, "polish": None},
+    "tune": {"family": None, "solver": "nlopt:LN_COBYLA", "starts": 1, "seed": 0, "polish": None,
+             "warm_start": "none"},
     "nominal": {"family": None, "solver": "nlopt:LN_COBYLA", "starts": 1, "seed": 0, "polish": None},
     "relay": {"rule": "ziegler_nichols"},
     "fixed": {"kp": None, "ki": None, "lam": 1.0},
 }
 _CERTIFY = "certify"
+#: where a ``tune`` strategy's searches start: "none" (cold: the SBL starts), "nominal" (the strategy's own
+#: optimum on the nominal plant, tuned once before the cases)
+WARM_STARTS = ("none", "nominal")
+
+
+def uses_nominal(strategy) -> bool:
+    """Whether the strategy's case jobs need its nominal tune first (kind ``nominal``, or a ``tune`` warm-started
+    from the nominal optimum)."""
+    return strategy.kind == "nominal" or (strategy.kind == "tune" and
+                                          dict(strategy.spec or {}).get("warm_start", "none") == "nominal")
 
 
 def _fail(strategy, key: str | None, msg: str):
@@ -88,6 +103,9 @@ def check_strategy(strategy) -> dict:
             if isinstance(v, bool) or not isinstance(v, int) or v < lo or (key == "starts" and v > 1000):
                 _fail(strategy, key, f"expected an integer >= {lo}" + (" and <= 1000" if key == "starts" else "")
                       + f", got {v!r}")
+        if strategy.kind == "tune" and out["warm_start"] not in WARM_STARTS:
+            _fail(strategy, "warm_start", f"must be one of {', '.join(map(repr, WARM_STARTS))}, "
+                                          f"got {out['warm_start']!r}")
     elif strategy.kind == "relay":
         if out["rule"] not in RULE_NAMES:
             _fail(strategy, "rule", f"must be one of {', '.join(RULE_NAMES)}, got {out['rule']!r}")
@@ -105,16 +123,16 @@ def check_strategy(strategy) -> dict:
     return out
 
 
-def _tune(problem: Problem, spec: dict):
+def _tune(problem: Problem, spec: dict, warm_start=None):
     from autotune.tune import tune
 
     return tune(problem, spec["solver"], spec["family"], seed=spec["seed"], starts=spec["starts"],
-                polish=spec["polish"])
+                polish=spec["polish"], warm_start=warm_start)
 
 
 def nominal_design(problem: Problem, strategy) -> dict:
-    """kind ``nominal``: tune once on ``problem`` (the nominal plant); ``{"kp", "ki", "lam"}`` of the design
-    plus ``solver_status`` and ``nfev`` of that tune."""
+    """kind ``nominal`` (or a ``tune`` with ``warm_start = "nominal"``): tune once on ``problem`` (the nominal
+    plant), from a cold start; ``{"kp", "ki", "lam"}`` of the design plus ``solver_status`` and ``nfev``."""
     spec = check_strategy(strategy)
     r = _tune(problem, spec)
     c = r.controller
@@ -194,8 +212,22 @@ def _row(strategy, problem: Problem, c: FOPID, ev, solver_status: str, nfev: int
     return row
 
 
+def _warm_start(spec: dict, design: Mapping | None):
+    """(the warm start for tune(), [note]) of a ``tune`` strategy: the nominal design when it asks for one."""
+    if spec.get("warm_start", "none") != "nominal":
+        return None, []
+    if design is None or not all(isinstance(design.get(k), (int, float)) and math.isfinite(design[k])
+                                 for k in ("kp", "ki", "lam")):
+        return None, ["warm_start = 'nominal': no nominal design was given, cold start"]
+    c = {k: float(design[k]) for k in ("kp", "ki", "lam")}
+    return c, [f"warm start from the nominal optimum kp = {c['kp']:.6g}, ki = {c['ki']:.6g}, lam = {c['lam']:.6g}"]
+
+
 def run_case(problem: Problem, strategy, design: Mapping | None = None) -> dict:
     """The result fields (:data:`RESULT_FIELDS`) of ``strategy`` on ``problem`` (one perturbed plant).
+
+    ``design``: the strategy's nominal design (:func:`nominal_design`) for kind ``nominal`` (tuned here when
+    None) and for a ``tune`` with ``warm_start = "nominal"`` (its warm start; a cold start when None).
 
     A design that misses the problem's constraints is a row with ``feasible = False``; an analysis that
     cannot answer raises (the runner stores the job with its error)."""
@@ -204,8 +236,19 @@ def run_case(problem: Problem, strategy, design: Mapping | None = None) -> dict:
     spec = check_strategy(strategy)
     kind = strategy.kind
     if kind == "tune":
-        r = _tune(problem, spec)
-        return _row(strategy, problem, r.controller, r.certificate, r.status.value, r.nfev)
+        warm, why = _warm_start(spec, design)
+        r = _tune(problem, spec, warm)
+        if warm is not None:
+            from autotune.solvers import get_solver
+
+            if any(n.startswith("warm start:") for n in r.notes):
+                how = "the search started there alone (it finds it feasible on this plant)"
+            elif "local" not in get_solver(spec["solver"]).capabilities or spec["starts"] > 1:
+                how = "one of the starts (a global method, or several starts)"
+            else:
+                how = "not feasible on this plant at search fidelity: the cold (SBL) starts were evaluated with it"
+            why = [f"{why[0]}: {how}"]
+        return _row(strategy, problem, r.controller, r.certificate, r.status.value, r.nfev, extra_notes=why)
     if kind == "relay":
         from autotune.analysis.relay import RelaySettings, relay_test
 
@@ -231,5 +274,5 @@ def run_case(problem: Problem, strategy, design: Mapping | None = None) -> dict:
     return _row(strategy, problem, c, evaluate(problem, c, _CERTIFY), status, 0)
 
 
-__all__ = ["ROW_COLUMNS", "RESULT_FIELDS", "ROW_METRICS", "SPEC_KEYS", "check_strategy", "nominal_design",
-           "row_metrics", "run_case"]
+__all__ = ["ROW_COLUMNS", "RESULT_FIELDS", "ROW_METRICS", "SPEC_KEYS", "WARM_STARTS", "check_strategy",
+           "nominal_design", "row_metrics", "run_case", "uses_nominal"]

@@ -2,8 +2,9 @@
 
 Every (case, strategy) is one job whose key hashes what determines its row: the case's plant table (the
 perturbed values), the problem's design space, objective, constraints, relay and evaluation settings, the
-strategy (name, kind, spec), the case id and autotune's version; a ``nominal`` strategy's jobs also hash the
-key of the one nominal tune they depend on (its own job, stored too, run first).
+strategy (name, kind, spec), the case id and autotune's version; the jobs of a ``nominal`` strategy and of a
+``tune`` strategy with ``warm_start = "nominal"`` also hash the key of the one nominal tune they depend on (its
+own job, stored too, run first: the held design, or the warm start of every case).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+from autotune.batch.case import uses_nominal
 from autotune.batch.progress import Progress
 from autotune.batch.runner import Job, Outcome, make_backend
 from autotune.batch.store import Store
@@ -41,7 +43,7 @@ def nominal_key(study: Study, strategy: Strategy) -> str:
 
 
 def case_key(study: Study, case: Case, strategy: Strategy) -> str:
-    dep = nominal_key(study, strategy) if strategy.kind == "nominal" else None
+    dep = nominal_key(study, strategy) if uses_nominal(strategy) else None
     return content_hash({"autotune": __version__, "kind": "case", "case_id": case.case_id,
                          "plant": study.plant_data_for(case), "problem": _problem_rest(study),
                          "strategy": strategy.content(), "nominal": dep})
@@ -91,7 +93,7 @@ def run_jobs_into(store: Store, study: Study, backend, timeout_s, progress: Prog
             counts[status] = counts.get(status, 0) + 1
             progress.update()
 
-    nominal = [s for s in study.strategies if s.kind == "nominal"]
+    nominal = [s for s in study.strategies if uses_nominal(s)]
     nom_jobs = [Job(nominal_key(study, s), nominal_job, (study.problem, s), {"strategy": s}) for s in nominal
                 if nominal_key(study, s) not in done]
 
@@ -113,15 +115,18 @@ def run_jobs_into(store: Store, study: Study, backend, timeout_s, progress: Prog
             if key in done:
                 continue
             design = None
-            if s.kind == "nominal":
+            if uses_nominal(s):
                 d = designs[s.name]
-                if d is None or d["status"] != "ok":
+                if s.kind == "tune":  # a warm start: without the nominal design the case starts cold (notes say)
+                    design = d["design"] if d is not None and d["status"] == "ok" else None
+                elif d is None or d["status"] != "ok":
                     why = "was not run" if d is None else f"ended {d['status']}: {d.get('error', '')}"
                     stored(key, "case", case.case_id, s.name, "error",
                            _row(case, s, Outcome("error", None, f"NominalDesignFailed: the nominal tune of "
                                                                f"{s.name!r} {why}")))
                     continue
-                design = d["design"]
+                else:
+                    design = d["design"]
             if problem is None:
                 problem = study.problem_for(case)
             case_jobs.append(Job(key, case_job, (problem, s, design), {"case": case, "strategy": s}))
@@ -136,7 +141,7 @@ def run_jobs_into(store: Store, study: Study, backend, timeout_s, progress: Prog
 
 
 def n_jobs_of(study: Study) -> int:
-    return len(study.cases) * len(study.strategies) + sum(s.kind == "nominal" for s in study.strategies)
+    return len(study.cases) * len(study.strategies) + sum(uses_nominal(s) for s in study.strategies)
 
 
 def table_of(store: Store, study: Study):

@@ -21,6 +21,7 @@ from typing import Mapping
 
 import numpy as np
 
+from autotune.batch.case import WARM_STARTS
 from autotune.errors import ProblemFileError
 from autotune.io.problem_file import _fail, _integer, _number, _table, _unknown, load_problem_dict
 from autotune.problem import FAMILIES, Problem
@@ -34,7 +35,7 @@ MAX_CASES = 100_000
 MAX_STRATEGIES = 64
 _DC_PARAMS = ("J", "b", "K", "R", "L")
 _TERM_PARAM = re.compile(r"^(num|den)\[(\d+)\]\.(coef|order)$")
-_TUNE_KEYS = {"family", "solver", "seed", "starts", "polish"}
+_TUNE_KEYS = {"family", "solver", "seed", "starts", "polish"}  # and, for kind tune, warm_start (WARM_STARTS)
 
 
 class StudyFileError(ProblemFileError):
@@ -249,7 +250,11 @@ def _strategy(raw, i: int, problem: Problem) -> Strategy:
     spec = dict(_table(t[kind], f"{key}.{kind}"))
     p = f"{key}.{kind}"
     if kind in ("tune", "nominal"):
-        _unknown(spec, _TUNE_KEYS, p)
+        _unknown(spec, _TUNE_KEYS | ({"warm_start"} if kind == "tune" else set()), p)
+        if "warm_start" in spec and spec["warm_start"] not in WARM_STARTS:
+            _fail(f"{p}.warm_start", f"must be one of {', '.join(map(repr, WARM_STARTS))} (\"nominal\": each case's "
+                                     f"tune starts from the strategy's optimum on the nominal plant), "
+                                     f"got {spec['warm_start']!r}")
         family = spec.setdefault("family", problem.design.family)
         if family not in FAMILIES:
             _fail(f"{p}.family", f"must be one of {', '.join(FAMILIES)}, got {family!r}")
