@@ -78,24 +78,25 @@ def test_critical_gain_closed_form(t_s, tau_s):
 
 @pytest.mark.parametrize("k_gain,n_cells", [(0.5, 1), (30.0, 5), (2e3, 300), (3e4, 4800)])
 def test_sign_change_refinement_ends_on_adjacent_floats(k_gain, n_cells):
-    """Each cell with a sign change of Im L shrinks to two adjacent floats with that sign change, whatever
-    the number of sub-cells per round the cost model picks (32 for one cell, 2 from a few hundred on)."""
-    from autotune.analysis.delay_margins import _refine_sign_changes, _sign_change_cells
+    """Each cell with a sign change of Im L shrinks to two adjacent floats with that sign change, for one
+    cell or thousands refined together; the answer is one of the two (their midpoint rounded)."""
+    from autotune.analysis.delay_margins import _sign_change_cells, refine_sign_changes
 
     L = first_order(k_gain)
-    m = np.arange(n_cells)
-    w = p_crossings(1.0, 1.0, m)
+    im = lambda x: np.imag(L.freqresp(x))
+    w = p_crossings(1.0, 1.0, np.arange(n_cells))
     grid = np.sort(np.concatenate([w - 0.3, w + 0.3]))  # one crossing of Im L per cell [w - 0.3, w + 0.3]
     a, b, sa = _sign_change_cells(L, grid, np.empty(0))
-    assert a.size >= n_cells
-    a, b = a[::2].copy(), b[::2].copy()  # the cells around the crossings (the others hold Re L > 0 zeros)
-    sa = sa[::2]
+    a, b, sa = a[::2], b[::2], sa[::2]  # the cells around the crossings (the others hold Re L > 0 zeros)
+    assert a.size == n_cells and np.all((a < w) & (w < b))
     a0, b0 = a.copy(), b.copy()
-    r = _refine_sign_changes(L, a, b, sa)
-    assert np.all((a0 <= a) & (b <= b0))
-    assert np.all(b == np.nextafter(a, np.inf))
-    assert np.all(np.signbit(np.imag(L.freqresp(a))) == sa) and np.all(np.signbit(np.imag(L.freqresp(b))) != sa)
-    np.testing.assert_array_equal(r, 0.5 * (a + b))
+    r = refine_sign_changes(im, a, b, sa)
+    np.testing.assert_array_equal(a, a0)
+    np.testing.assert_array_equal(b, b0)
+    at_r = np.signbit(im(r)) == sa  # r is the low end of the last cell, or its high end
+    lo, hi = np.where(at_r, r, np.nextafter(r, -np.inf)), np.where(at_r, np.nextafter(r, np.inf), r)
+    assert np.all((a0 <= lo) & (hi <= b0))
+    assert np.all(np.signbit(im(lo)) == sa) and np.all(np.signbit(im(hi)) != sa)
     np.testing.assert_allclose(r, w, rtol=4e-16 * max(1.0, math.log2(k_gain)))
 
 

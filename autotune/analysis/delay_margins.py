@@ -3,8 +3,8 @@
 The phase of L is ``theta(w) = arg(N0/D0)(jw) - w tau``. From the frequency ``w_p`` on, proved by
 term dominance (:func:`_log_deviation`), ``|d arg(N0/D0)/dw| <= tau/2``, so theta falls at a rate in
 ``[tau/2, 3 tau/2]``: two zeros of ``Im L`` are at least ``2 pi/(3 tau)`` apart, and a grid of cells
-narrower than that sees each as one sign change (exact listing; the cells refined to adjacent floats by a
-vectorised multisection sized by a cost model, :func:`_refine_sign_changes`). Below
+narrower than that sees each as one sign change (exact listing; the cells refined to adjacent floats,
+all at once, by :func:`refine_sign_changes`). Below
 ``w_p`` the grid takes 32 points per delay period (checked against MAX_DELAY_GRID before the work).
 At most MAX_DELAY_CROSSINGS are listed; the rest are counted exactly from the phase and, where
 ``|N0/D0|`` is proved decreasing (``w >= w_m``), the two beside the last gain crossover are listed:
@@ -73,23 +73,34 @@ def _log_deviation(q: QuasiPolynomial, x: np.ndarray) -> np.ndarray:
         return np.where(e < 1.0, (f + top.order * e) / (1.0 - e), np.inf)
 
 
+def _first_true(ok_at, n: int, stride: int = 32) -> int | None:
+    """The first index ``k < n`` with ``ok_at([k])`` true, for a predicate that stays true once true: every
+    ``stride``-th index first, then the indices of the one stride that turns true."""
+    idx = np.unique(np.concatenate([np.arange(0, n, stride), [n - 1]]))
+    ok = ok_at(idx)
+    if not ok.any():
+        return None
+    i = int(np.argmax(ok))
+    if i == 0:
+        return 0
+    fine = np.arange(idx[i - 1] + 1, idx[i] + 1)
+    return int(fine[int(np.argmax(ok_at(fine)))])
+
+
 def _slow_frequencies(n0: QuasiPolynomial, d0: QuasiPolynomial, delay_s: float, w_lo: float) -> tuple[float, float]:
     """``(w_p, w_m)``: from ``w_p`` on ``|d arg(N0/D0)/dw| <= tau/2`` (so the phase of L falls at a rate
-    in ``[tau/2, 3 tau/2]``), from ``w_m`` on ``|N0/D0|`` strictly decreases (inf if not proved below 1e300)."""
+    in ``[tau/2, 3 tau/2]``), from ``w_m`` on ``|N0/D0|`` strictly decreases (inf if not proved below 1e300).
+
+    Both are the first points of a 0.05-step grid in log w where the bound holds; the deviation bound
+    decreases with w (:func:`_log_deviation`) and ``tau w / 2`` grows, so each test stays true once true
+    and :func:`_first_true` finds the first point from a ~1/32 of the grid."""
     xs = np.arange(min(math.log(w_lo), 0.0) - 1.0, LOG_W_MAX, 0.05)
-    dev = _log_deviation(n0, xs) + _log_deviation(d0, xs)
-    ok_p = dev <= 0.5 * delay_s * np.exp(xs)
-    ok_m = dev < d0.degree - n0.degree
-    w_p = math.exp(xs[int(np.argmax(ok_p))]) if ok_p.any() else math.inf
-    w_m = math.exp(xs[int(np.argmax(ok_m))]) if ok_m.any() else math.inf
+    dev = lambda k: _log_deviation(n0, xs[k]) + _log_deviation(d0, xs[k])
+    k_p = _first_true(lambda k: dev(k) <= 0.5 * delay_s * np.exp(xs[k]), xs.size)
+    k_m = _first_true(lambda k: dev(k) < d0.degree - n0.degree, xs.size)
+    w_p = math.exp(xs[k_p]) if k_p is not None else math.inf
+    w_m = math.exp(xs[k_m]) if k_m is not None else math.inf
     return w_p, w_m
-
-
-#: The sign-change refinement: an evaluation of L costs about this many points' worth of work per call
-#: (measured: ~50 us a call, ~0.4 us a point for a PI/FO-PI loop), so each round splits every cell into
-#: the number of sub-cells (a power of two, at most MAX_SECTIONS) that costs least per bit gained.
-CALL_COST_POINTS = 128
-MAX_SECTIONS = 64
 
 
 def _sign_change_cells(loop: FractionalTF, grid: np.ndarray, poles_w: np.ndarray):
@@ -104,30 +115,49 @@ def _sign_change_cells(loop: FractionalTF, grid: np.ndarray, poles_w: np.ndarray
     return grid[i], grid[i + 1], np.signbit(im[i])
 
 
-def _refine_sign_changes(loop: FractionalTF, a: np.ndarray, b: np.ndarray, sa: np.ndarray) -> np.ndarray:
-    """A sign change of ``Im L`` in each cell ``[a, b]`` (``signbit Im L(a) = sa``, the other at b), to the last
-    bit: each round evaluates ``k - 1`` interior points per cell (k a power of two, see CALL_COST_POINTS) and keeps
-    the sub-cell of the first sign change, until the cells are adjacent floats (at most 64 bits); returns
-    their midpoints, as 64 halvings would."""
+def refine_sign_changes(f, a: np.ndarray, b: np.ndarray, sa: np.ndarray) -> np.ndarray:
+    """A sign change of the vectorised real ``f`` in each cell ``[a, b]`` (``signbit f(a) = sa``, the other at
+    b), to the last bit; returns the midpoints of the final cells of adjacent floats (as 64 halvings would).
+
+    Each round evaluates ``f``, in one call for all cells, at four points of each cell: its false-position
+    estimate ``x``, ``x -+ e`` with ``e`` the change of the estimate since the last round (at least two ulps),
+    and the midpoint; the cell becomes the sub-cell of the first sign change. The straddle closes the cell
+    on both sides of the root once the estimate converges (superlinearly: ~5-15 rounds), the midpoint halves
+    it at least each round (at most 64 rounds, bounded work). ``a`` and ``b`` are not changed.
+    """
+    a, b = np.array(a, dtype=float), np.array(b, dtype=float)
     if a.size == 0:
         return a
-    bits = min(range(1, int(math.log2(MAX_SECTIONS)) + 1),
-               key=lambda nb: math.ceil(64 / nb) * (CALL_COST_POINTS + a.size * (2 ** nb - 1)))
-    k = 2 ** bits
-    frac = np.arange(1, k) / k
-    for _ in range(-(-64 // bits)):
+    with np.errstate(over="ignore", invalid="ignore"):
+        fv = f(np.concatenate([a, b]))
+    fa, fb = fv[:a.size], fv[a.size:]
+    x_last = np.full(a.size, np.nan)
+    for _ in range(64):
         live = np.nonzero(b > np.nextafter(a, np.inf))[0]
         if live.size == 0:
             break
-        al, bl = a[live], b[live]
-        m = al[:, None] + (bl - al)[:, None] * frac[None, :]
+        al, bl, fal, fbl = a[live], b[live], fa[live], fb[live]
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            x = (al * fbl - bl * fal) / (fbl - fal)
+        mid = 0.5 * (al + bl)
+        x = np.where((x > al) & (x < bl), x, mid)
+        e = np.where(np.isfinite(x_last[live]), np.abs(x - x_last[live]), 0.125 * (bl - al))
+        e = np.maximum(e, 2 * np.spacing(x))
+        pts = np.sort(np.stack([np.maximum(x - e, al), x, np.minimum(x + e, bl), mid], axis=1), axis=1)
         with np.errstate(over="ignore", invalid="ignore"):
-            changed = np.signbit(np.imag(loop.freqresp(m))) != sa[live, None]
-        j = np.where(changed.any(axis=1), np.argmax(changed, axis=1), k - 1)  # the first changed point, else b
+            fp = f(pts)
+        w = np.concatenate([al[:, None], pts, bl[:, None]], axis=1)
+        v = np.concatenate([fal[:, None], fp, fbl[:, None]], axis=1)
+        j = np.argmax(np.signbit(v[:, 1:]) != sa[live, None], axis=1)  # the first point past a with the other sign
         rows = np.arange(live.size)
-        a[live] = np.where(j > 0, m[rows, np.maximum(j - 1, 0)], al)
-        b[live] = np.where(j < k - 1, m[rows, np.minimum(j, k - 2)], bl)
+        a[live], b[live], fa[live], fb[live] = w[rows, j], w[rows, j + 1], v[rows, j], v[rows, j + 1]
+        x_last[live] = x
     return 0.5 * (a + b)
+
+
+def _im_loop(loop: FractionalTF):
+    """``w -> Im L(jw)``, vectorised."""
+    return lambda w: np.imag(loop.freqresp(w))
 
 
 def _crossings_kept(loop: FractionalTF, w: np.ndarray, n0, d0) -> np.ndarray:
@@ -142,9 +172,9 @@ def _crossings_kept(loop: FractionalTF, w: np.ndarray, n0, d0) -> np.ndarray:
 
 def _grid_crossings(loop: FractionalTF, grid: np.ndarray, poles_w: np.ndarray, n0, d0) -> np.ndarray:
     """Zeros of ``Im L`` with ``Re L <= 0`` at the sign changes of ``Im L`` on ``grid``, refined to the last
-    bit (:func:`_refine_sign_changes`); cells across an axis pole of L are skipped."""
+    bit (:func:`refine_sign_changes`); cells across an axis pole of L are skipped."""
     a, b, sa = _sign_change_cells(loop, grid, poles_w)
-    return _crossings_kept(loop, _refine_sign_changes(loop, a.copy(), b.copy(), sa), n0, d0)
+    return _crossings_kept(loop, refine_sign_changes(_im_loop(loop), a, b, sa), n0, d0)
 
 
 def phase_crossovers_delayed(loop: FractionalTF, n0, d0, delay_s: float, w_lo: float,
@@ -193,7 +223,7 @@ def phase_crossovers_delayed(loop: FractionalTF, n0, d0, delay_s: float, w_lo: f
             grid = np.unique(np.concatenate([np.linspace(a, b, int(math.ceil((b - a) / h_slow)) + 2), near_poles]))
             cells.append(_sign_change_cells(loop, grid[(grid >= a) & (grid <= b)], poles_w))
         ca, cb, csa = (np.concatenate(c) for c in zip(*cells)) if cells else (np.empty(0),) * 3
-        w = _refine_sign_changes(loop, ca.copy(), cb.copy(), csa.astype(bool))
+        w = refine_sign_changes(_im_loop(loop), ca, cb, csa.astype(bool))
         n_low = cells[0][0].size if lo_end > w_start else 0
         low = _crossings_kept(loop, w[:n_low], n0, d0)
         mono = _crossings_kept(loop, w[n_low:], n0, d0)
