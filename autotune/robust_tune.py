@@ -35,13 +35,16 @@ class Verification:
     violators: tuple = ()
     violations: int = 0
     notes: tuple[str, ...] = field(default=())
+    #: the name ``worst["objective"]`` is shown by (the problem's objective)
+    objective_name: str = "objective"
 
     @property
     def ok(self) -> bool:
         return self.violations == 0
 
     def summary(self) -> str:
-        shown = ", ".join(f"worst {m} {v:.6g}" for m, (v, _) in self.worst.items())
+        shown = ", ".join(f"worst {self.objective_name if m == 'objective' else m} {v:.6g}"
+                          for m, (v, _) in self.worst.items())
         tail = "no violation" if self.ok else (f"{self.violations} violation(s), worst at {self.violators[0][0]}: "
                                                + "; ".join(self.violators[0][2][:2]))
         return f"verified on {self.plants} further plants: {shown}; {tail}"
@@ -87,7 +90,7 @@ def verify(problem: Problem, c: FOPID, plants, labels, on_done=None) -> Verifica
         if on_done is not None:
             on_done()
     bad.sort(key=lambda t: -t[1] if t[1] == t[1] else -math.inf)
-    return Verification(len(plants), worst, tuple(bad), len(bad))
+    return Verification(len(plants), worst, tuple(bad), len(bad), objective_name=problem.objective or "objective")
 
 
 @dataclass(frozen=True)

@@ -75,13 +75,20 @@ def run(members: int | None = None, n_verify: int = 256, families=("fopi", "pi")
         rob_on = [e.objective for e in rob_set] + ([rob_ver[worst_i].objective] if worst_i is not None else [])
         prices = [r / o.objective - 1.0 for r, o in zip(rob_on[:len(set_plants)], own) if o.feasible]
         ver2 = verify(problem, nom.controller, plants, labels)
+        ver1 = verify(problem, first.controller, plants, labels)  # the 17-member design, before refine
+        corner = [lab.startswith("corner") for lab in labels]
         out["families"][fam] = {
             "robust": rr, "t_robust": t_robust, "t_tune": t_first, "first": first, "nominal": nom, "t_nominal": t_nom,
             "robust_worst_set": max(e.objective for e in rob_set),
             "robust_worst_verify": max((e.objective for e in rob_ver), default=math.nan),
             "nominal_worst_set": max(e.objective for e in nom_set),
             "nominal_worst_verify": max((e.objective for e in nom_ver), default=math.nan),
-            "nominal_effort_bad_set": eff_bad(nom_set), "nominal_effort_bad_verify": eff_bad(nom_ver),
+            "nominal_effort_bad_set": eff_bad(nom_set),
+            "nominal_effort_bad_lhs": eff_bad([e for e, k in zip(nom_ver, corner) if not k]),
+            "nominal_effort_bad_corners": eff_bad([e for e, k in zip(nom_ver, corner) if k]),
+            "first_bad_lhs": sum(1 for lab, _, _ in ver1.violators if not lab.startswith("corner")),
+            "first_bad_corners": sum(1 for lab, _, _ in ver1.violators if lab.startswith("corner")),
+            "first_worst": ver1.worst, "n_corners": sum(corner),
             "nominal_infeasible_verify": ver2.violations,
             "retuned_worst_plant": own[-1].objective if worst_i is not None else math.nan,
             "worst_plant": labels[worst_i] if worst_i is not None else "",
@@ -118,9 +125,17 @@ def table(res: dict) -> str:
                      + f" | {rr.rounds} | {r['t_robust']:.1f} |")
         lines.append(f"| {fam} | nominal-tuned (seed problem optimum) | {r['nominal'].controller} | "
                      f"{r['nominal_worst_set']:.6f} | {r['nominal_worst_verify']:.6f} | effort limit violated on "
-                     f"{r['nominal_effort_bad_set']} of {len(rr.problem.plant_set)} set members and "
-                     f"{r['nominal_effort_bad_verify']} of {nv} verification plants "
+                     f"{r['nominal_effort_bad_set']} of {len(rr.problem.plant_set)} set members, "
+                     f"{r['nominal_effort_bad_lhs']} of {nv - r['n_corners']} Latin-hypercube plants and "
+                     f"{r['nominal_effort_bad_corners']} of {r['n_corners']} corners "
                      f"({r['nominal_infeasible_verify']} infeasible in all) | - | {r['t_nominal']:.1f} |")
+    lines += ["", f"Before refine (the design tuned on the set's {n} members alone), on the same plants:", "",
+              "| family | C(s) | violating Latin-hypercube plants | violating corners | worst peak abs(u) there |",
+              "|---|---|---:|---:|---:|"]
+    for fam, r in res["families"].items():
+        lines.append(f"| {fam} | {r['first'].controller} | {r['first_bad_lhs']} of {nv - r['n_corners']} | "
+                     f"{r['first_bad_corners']} of {r['n_corners']} | "
+                     f"{r['first_worst']['u_peak_setpoint'][0]:.6g} ({r['first_worst']['u_peak_setpoint'][1]}) |")
     lines += ["", "Price of robustness (robust design's ISE over the per-plant re-tuned optimum, each plant certified):",
               "", "| family | worst verification plant | its re-tuned ISE | robust ISE there | price | mean price "
                   "over the set's members | largest over the members |", "|---|---|---:|---:|---:|---:|---:|"]
