@@ -18,14 +18,16 @@ from autotune.tune import tune
 from benchmarks.amigo import batch, problem
 
 PLANTS = {(f, label): (expr, delay) for f, label, expr, delay in batch()}
-SAMPLE = [  # (family, plant, controller): the two FO-PI failures, a lag-dominated and a delay-dominated dead-time
-    ("P4", "n=8", "fopi"),   # plant, a non-minimum-phase one, a fast four-pole one
+SAMPLE = [  # (family, plant, controller)
+    ("P4", "n=8", "fopi"),          # the two FO-PI failures before the SBL starts
     ("FO", "Podlubny", "fopi"),
     ("FO", "Podlubny", "pi"),
-    ("P1", "T=10", "pi"),
-    ("P2", "T=0.1", "pi"),
-    ("P8", "a=1.1", "fopi"),
-    ("P5", "a=0.5", "pi"),
+    ("P1", "T=10", "pi"),           # a lag-dominated dead-time plant
+    ("P2", "T=0.1", "pi"),          # a delay-dominated one
+    ("P8", "a=1.1", "fopi"),        # non-minimum-phase
+    ("P5", "a=0.5", "pi"),          # four fast poles
+    ("P7", "T=5,L1=0.3", "fopi"),   # an FO-PI with dead time
+    ("P3", "T=0.5", "fopi"),        # three poles (the paper's P3, no dead time)
 ]
 
 
