@@ -58,15 +58,6 @@ class SetEvaluation:
         """Every member feasible by its own certificate, and the aggregate a finite number."""
         return math.isfinite(self.objective) and all(m.feasible for m in self.members)
 
-    def worst_member(self, metric: str) -> int:
-        """The index of the member with the worst value of ``metric`` (the one ``values[metric]`` is)."""
-        v = self.values.get(metric, math.nan)
-        for i, m in enumerate(self.members):
-            mv = m.values.get(metric, math.nan)
-            if mv == v or (mv != mv and v != v):
-                return i
-        return 0
-
     def members_dict(self) -> list[dict]:
         """Per member: label, objective, margins, stability, metrics, constraint values, violations."""
         return [{"label": lab, "objective": m.objective, "stable": m.stable, "rhp_poles": m.rhp_poles,

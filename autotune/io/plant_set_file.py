@@ -48,10 +48,10 @@ def _nominal_value(plant: dict, name: str, key: str) -> float:
             _fail(key, f"{name} needs a plant given by num/den terms; this problem's plant has no {path[0]}")
         if path[1] >= len(terms):
             _fail(key, f"{name}: plant.{path[0]} has {len(terms)} terms (indices 0..{len(terms) - 1})")
-    node = plant
+    node = plant.get("delay_s", 0.0) if path == ("delay_s",) else plant
     try:
-        for k in path:
-            node = node[k] if not (k == "delay_s" and k not in node) else 0.0
+        for k in path if path != ("delay_s",) else ():
+            node = node[k]
     except (KeyError, IndexError, TypeError):
         _fail(key, f"{name} is not in the problem's [plant]")
     if isinstance(node, bool) or not isinstance(node, (int, float)):
