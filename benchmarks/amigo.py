@@ -24,6 +24,7 @@ global reference (``multistart:LN_COBYLA``); the gap is to the best certified va
     python -m benchmarks.amigo --all [--jobs 2]  all 134 plants -> results/benchmarks/amigo_all.jsonl (one row
                                                  per tune, appended as it completes; a re-run skips the rows
                                                  already there) and its table results/benchmarks/amigo_all.md
+    python -m benchmarks.amigo --table           amigo_all.md from the rows so far (e.g. of an interrupted run)
 """
 
 from __future__ import annotations
@@ -206,8 +207,7 @@ def run_all(path: Path, jobs: int = 2, reference: bool = True, out=sys.stdout) -
             os.fsync(f.fileno())
             n += 1
             _progress(row, out, f"[{n}/{total}] ")
-    order = {_key(c[0], c[1], fam): 2 * i + j for i, c in enumerate(batch()) for j, fam in enumerate(("pi", "fopi"))}
-    return sorted(read_rows(path), key=lambda r: order.get(_key(r["family"], r["plant"], r["controller"]), 1 << 30))
+    return read_rows(path)
 
 
 def table(rows: list[dict], reference: bool, title_note: str = "") -> str:
@@ -253,16 +253,20 @@ def main(argv=None) -> int:
     mode = ap.add_mutually_exclusive_group()
     mode.add_argument("--sample", action="store_true", help="a sample of every family (SAMPLE); the default")
     mode.add_argument("--all", action="store_true", help="the whole batch, resumable, into amigo_all.jsonl/.md")
+    mode.add_argument("--table", action="store_true", help="only write amigo_all.md from the rows in amigo_all.jsonl")
     ap.add_argument("--jobs", type=int, default=2, help="worker processes for --all (loky; default 2)")
     ap.add_argument("--no-reference", action="store_true", help="skip the multistart reference runs")
     a = ap.parse_args(argv)
     out = Path("results/benchmarks")
     out.mkdir(parents=True, exist_ok=True)
-    if a.all:
-        rows = run_all(out / "amigo_all.jsonl", a.jobs, not a.no_reference)
+    if a.all or a.table:
+        rows = run_all(out / "amigo_all.jsonl", a.jobs, not a.no_reference) if a.all else read_rows(out / "amigo_all.jsonl")
+        order = {_key(c[0], c[1], fam): 2 * i + j for i, c in enumerate(batch()) for j, fam in enumerate(("pi", "fopi"))}
+        rows.sort(key=lambda r: order.get(_key(r["family"], r["plant"], r["controller"]), 1 << 30))
         n_all = 2 * len(batch())
         note = "" if len(rows) >= n_all else f" · partial: {len(rows)} of {n_all} tunes (re-run --all to resume)"
-        text = table(rows, not a.no_reference, f" · {a.jobs} worker(s)" + note)
+        ref = any(r["reference"] is not None for r in rows)
+        text = table(rows, ref, (f" · {a.jobs} worker(s)" if a.all else "") + note)
         (out / "amigo_all.md").write_text(text)
         print(text)
         return 0
