@@ -144,3 +144,16 @@ def test_verification_counts_each_violation_and_refine_removes_them():
     assert ver0.worst["u_peak_setpoint"][0] == max(e.values["u_peak_setpoint"] for e in own)
     assert 1 <= rr.rounds <= 4 and rr.verification.ok and rr.result.feasible
     assert len(rr.problem.plant_set) == 2 + rr.rounds and rr.added[0] == ver0.violators[0][0]
+
+
+def test_the_mean_tune_trades_the_worst_member_for_the_average(two_members):
+    p, worst = two_members
+    mean_p = _set_problem(CORNER, aggregate="mean")
+    mean = tune(mean_p, family="pi")
+    assert mean.feasible and mean.certificate.aggregate == "mean"
+    at_worst = [m.objective for m in worst.certificate.members]
+    at_mean = [m.objective for m in mean.certificate.members]
+    assert mean.objective == math.fsum(at_mean) / 2
+    # each design is best by its own aggregate (1e-6: the local solver's tolerance)
+    assert mean.objective <= math.fsum(at_worst) / 2 * (1 + 1e-6)
+    assert worst.objective <= max(at_mean) * (1 + 1e-6)
