@@ -173,7 +173,28 @@ def _single_root(c: list[float], p: list[float]) -> float | None:
     x_lo, x_hi = log_root_bounds(c, p)
     q = [pk - p[0] for pk in p]
     las = [math.log(abs(ck)) for ck in c]
-    return _brent(lambda t: _scaled(c, las, q, t), x_lo - 0.5, x_hi + 0.5, 1e-15)
+    return _brent(_scaled_at(c, las, q), x_lo - 0.5, x_hi + 0.5, 1e-15)
+
+
+def _scaled_at(coefs, log_abs, q):
+    """``x -> _scaled(coefs, log_abs, q, x)``, the same operations in the same order (the same bits), with
+    the term data bound once (Brent's method calls it ~10 times per root)."""
+    terms = [(la, qk, c > 0) for c, la, qk in zip(coefs, log_abs, q)]
+    exp = math.exp
+
+    def at(x: float) -> float:
+        top, lk, qk_ = -math.inf, log_abs[0], q[0]
+        for la, qk, _ in terms:  # the first largest log-term, as max() picks it
+            v = la + qk * x
+            if v > top:
+                top, lk, qk_ = v, la, qk
+        total = 0
+        for la, qj, pos in terms:
+            t = exp((la - lk) + (qj - qk_) * x)
+            total = total + t if pos else total + -t
+        return total
+
+    return at
 
 
 def _certified_grid_roots(c: list[float], p: list[float], per_decade: int = 8, rounds: int = MAX_ROUNDS):
@@ -256,7 +277,7 @@ def _certified_grid_roots(c: list[float], p: list[float], per_decade: int = 8, r
     qs, las = list(q), list(log_abs)
     out = list(ends[fa == 0.0, 0]) + list(ends[(fb == 0.0) & (fa != 0.0), 1])
     for a, b in ends[(fa != 0.0) & (fb != 0.0) & (np.signbit(fa) != np.signbit(fb))]:
-        out.append(_brent(lambda t: _scaled(c, las, qs, t), float(a), float(b), 1e-15))
+        out.append(_brent(_scaled_at(c, las, qs), float(a), float(b), 1e-15))
     return sorted(set(float(v) for v in out))
 
 

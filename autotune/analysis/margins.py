@@ -28,6 +28,7 @@ import numpy as np
 from autotune.analysis.lazy_scipy import brentq, minimize_scalar   # scipy.optimize on first use
 
 from autotune.analysis.expsum import LOG_W_MAX, positive_log_roots
+from autotune.analysis.few_terms import response_at_few
 from autotune.analysis.frequency import analysis_band, cross_parts, log_grid, ratio_stationary_points
 from autotune.analysis.frequency import vanishes_within_rounding
 from autotune.analysis.frequency import cell_note, needs_cells
@@ -453,7 +454,7 @@ def _loop_at(loop: FractionalTF, n0, d0, delay_s: float, w, notes: list[str] | N
     multiplied-out sums lose up to 4 digits of |L| near a root cluster and overflow above it)."""
     w = np.asarray(w, dtype=float)
     if not (w > 0).all() or not needs_cells(n0, d0, what="margins"):
-        return loop.freqresp(w)
+        return response_at_few(loop, w)
     from autotune.analysis.structured import value_at
 
     vn, bn, ln = value_at(cell_coefs(n0), np.log(w))

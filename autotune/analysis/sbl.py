@@ -16,7 +16,6 @@ deepest interior point. ``contains`` is always the exact test, never the picture
 
 from __future__ import annotations
 
-import cmath
 import math
 import threading
 from collections import OrderedDict
@@ -26,6 +25,7 @@ import numpy as np
 from autotune.analysis.lazy_scipy import ndimage   # loaded on first use, not at import
 
 from autotune.analysis.brent import brent_root
+from autotune.analysis.few_terms import unit_terms, value_and_log_slope
 from autotune.analysis.frequency import analysis_band
 from autotune.analysis.local_taylor import integer_coefs
 from autotune.analysis.stability import closed_loop_stability
@@ -397,24 +397,14 @@ def _curve_point_fn(plant: FractionalTF, lam: float, tester: Tester):
 
     ``M = -1/(A G) = -D/(A N)``, ``w dM/dw = -(w D' N - D w N')/(A N^2)``; ``Kp = Re M + Im M cot(lam pi/2)``,
     ``Ki = -Im M w^lam / sin(lam pi/2)``."""
-    num = [(t.coef, t.order, t.delay_s, cmath.exp(1j * t.order * math.pi / 2)) for t in plant.num.terms]
-    den = [(t.coef, t.order, t.delay_s, cmath.exp(1j * t.order * math.pi / 2)) for t in plant.den.terms]
+    num, den = unit_terms(plant.num), unit_terms(plant.den)
     f = tester.factor
     s = math.sin(lam * math.pi / 2)
     ct = math.cos(lam * math.pi / 2) / s
 
-    def value(terms, x, w):  # (P(jw), w dP/dw)
-        v = dv = 0j
-        for coef, a, tau, unit in terms:
-            term = coef * math.exp(a * x) * (unit * cmath.exp(-1j * w * tau) if tau else unit)
-            v += term
-            dv += term * (a - 1j * tau * w)
-        return v, dv
-
     def point(x):
-        w = math.exp(x)
-        n, dn = value(num, x, w)
-        d, dd = value(den, x, w)
+        n, dn = value_and_log_slope(num, x)
+        d, dd = value_and_log_slope(den, x)
         m = -d / (f * n)
         dm = -(dd * n - d * dn) / (f * n * n)
         wl = math.exp(lam * x)

@@ -27,6 +27,7 @@ orders (:mod:`autotune.analysis.matignon`, re-exported here).
 
 from __future__ import annotations
 
+import cmath
 import functools
 import math
 from dataclasses import dataclass, field
@@ -155,6 +156,8 @@ def _axis_roots(q: QuasiPolynomial, tol: float) -> tuple[float, ...]:
 def relative_abs_at_log(q: QuasiPolynomial, x) -> np.ndarray:
     """``|Q(j e^x)|`` over the sum of its term magnitudes (delay-free Q), scaled: no overflow."""
     x = np.atleast_1d(np.asarray(x, dtype=float))
+    if x.size * len(q.terms) <= SMALL_EVALUATION:
+        return np.array([abs(v) / t for v, t in (_scaled_sum(_log_terms(q), float(xi)) for xi in x)])
     coef = np.array([t.coef for t in q.terms])
     orders = np.array([t.order for t in q.terms])
     e = np.log(np.abs(coef))[:, None] + orders[:, None] * x[None, :]
@@ -162,6 +165,25 @@ def relative_abs_at_log(q: QuasiPolynomial, x) -> np.ndarray:
     total = np.exp(e - m).sum(axis=0)
     val = np.abs((np.sign(coef)[:, None] * np.exp(e - m) * np.exp(1j * orders * np.pi / 2)[:, None]).sum(axis=0))
     return val / total
+
+
+#: evaluations of at most this many (terms x points) are done in plain Python (numpy's per-call cost dominates)
+SMALL_EVALUATION = 64
+
+
+def _log_terms(q: QuasiPolynomial) -> list[tuple[float, float, complex]]:
+    """``(log |c|, order, sign(c) e^{j order pi/2})`` per term of a delay-free Q (the unit as the broadcast forms
+    it: at a root on the axis, e.g. ``1 - w^2`` at w = 1, its phase is the broadcast's, not atan2(0, 0))."""
+    return [(math.log(abs(t.coef)), t.order, math.copysign(1.0, t.coef) * cmath.exp(1j * t.order * math.pi / 2))
+            for t in q.terms]
+
+
+def _scaled_sum(terms, x: float) -> tuple[complex, float]:
+    """``(Q(j e^x), sum |terms|)`` both divided by the largest term magnitude (plain Python, one point)."""
+    e = [la + a * x for la, a, _ in terms]
+    m = max(e)
+    w = [math.exp(v - m) for v in e]
+    return sum(wi * u for wi, (_, _, u) in zip(w, terms)), sum(w)
 
 
 def format_w(w) -> str:
@@ -205,6 +227,9 @@ def _direction(order: float, coef: float) -> float:
 def _angles_at_log(q: QuasiPolynomial, x: np.ndarray) -> np.ndarray:
     """``arg Q(j e^x)`` for a delay-free Q, scaled term by term so no w overflows."""
     x = np.asarray(x, dtype=float)
+    if x.size * len(q.terms) <= SMALL_EVALUATION:
+        terms = _log_terms(q)
+        return np.array([math.atan2(v.imag, v.real) for v, _ in (_scaled_sum(terms, float(xi)) for xi in x)])
     c = np.array([t.coef for t in q.terms])
     a = np.array([t.order for t in q.terms])
     e = np.log(np.abs(c))[:, None] + a[:, None] * x[None, :]
@@ -228,7 +253,16 @@ def arg_increment(q: QuasiPolynomial, w_from: float = 0.0, w_to: float = math.in
     on_axis = False
     scale_c = np.log(np.abs([t.coef for t in q.terms]))
     orders = np.array([t.order for t in q.terms])
-    for xr, (oc, op) in ((xa, (bc, bp)), (xb, (ac, ap))):
+    if (xa.size + xb.size) * len(q.terms) <= SMALL_EVALUATION:  # plain Python: at each root of one part,
+        terms = _log_terms(q)                                     # the other part against the term magnitudes
+        for xr, pick in ((xa, lambda z: z.imag), (xb, lambda z: z.real)):
+            for xi in xr:
+                v, total = _scaled_sum(terms, float(xi))
+                on_axis |= abs(pick(v)) <= AXIS_TOL * total
+        xa_xb = ()
+    else:
+        xa_xb = ((xa, (bc, bp)), (xb, (ac, ap)))
+    for xr, (oc, op) in xa_xb:
         if xr.size:  # |other part| relative to the sum of term magnitudes, scaled
             e_all = scale_c[:, None] + orders[:, None] * xr[None, :]
             m = e_all.max(axis=0)

@@ -8,6 +8,7 @@ fractional orders (any real a >= 0) and dead times (tau >= 0) in one exact form.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Iterable
 
 import numpy as np
@@ -18,8 +19,10 @@ from autotune.errors import ModelError
 _ORDER_DIGITS = 12
 
 
+@lru_cache(maxsize=4096)
 def _unit_jpow(order: float) -> tuple[float, float]:
-    """``j**order = cos(order pi/2) + j sin(order pi/2)``, exact for integer orders."""
+    """``j**order = cos(order pi/2) + j sin(order pi/2)``, exact for integer orders (memoised: the term
+    products of one loop ask for the same few orders dozens of times)."""
     k = round(order)
     if abs(order - k) < 1e-12:  # order sums and differences of 0.9999 + 2 - 0.9999 are integers
         return ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))[int(k) % 4]
