@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 
 import numpy as np
 from autotune.analysis.lazy_scipy import brentq, minimize_scalar   # scipy.optimize on first use
@@ -39,7 +40,7 @@ from autotune.analysis.stability import AXIS_TOL, axis_roots, format_w, relative
 from autotune.analysis.threads import blas_single_threaded
 from autotune.errors import AnalysisError, ModelError
 from autotune.models.fractional_tf import FractionalTF
-from autotune.models.quasipolynomial import QuasiPolynomial
+from autotune.models.quasipolynomial import QuasiPolynomial, Term
 
 #: the stable-gain-range test of an unstable loop runs one exact test per interval between crossing gains:
 #: at most this many (an unstable loop with more crossings keeps python-control's GM, the crossing nearest 1)
@@ -143,7 +144,8 @@ def gain_crossovers(n0: QuasiPolynomial, d0: QuasiPolynomial, notes: list[str] |
     # divide both by the geometric mean of their largest coefficients: |N0|^2 and |D0|^2 are built
     # from squared coefficients, which underflow for a tiny gain (1e-200) and lose every crossover
     c = math.sqrt(max(abs(t.coef) for t in n0.terms)) * math.sqrt(max(abs(t.coef) for t in d0.terms))
-    n0, d0 = (QuasiPolynomial.from_terms((t.coef / c, t.order, t.delay_s) for t in x.terms) for x in (n0, d0))
+    # (the terms as cross_parts reads them: already merged and sorted, so no from_terms pass; an underflow adds 0)
+    n0, d0 = (SimpleNamespace(terms=tuple(Term(t.coef / c, t.order, t.delay_s) for t in x.terms)) for x in (n0, d0))
     (an, pn), _ = cross_parts(n0, n0)
     (ad, pd), _ = cross_parts(d0, d0)
     x = positive_log_roots(an + [-c for c in ad], pn + pd)
