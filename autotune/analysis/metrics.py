@@ -26,6 +26,8 @@ from autotune.models.quasipolynomial import QuasiPolynomial
 
 
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(12)
+#: the search's ISE starts from this many 12-point panels per decade of w (split where they disagree)
+ISE_PANELS_PER_DECADE = 1
 
 
 def ise_parseval(plant: FractionalTF, controller: FOPID, which: str = "setpoint", fast: bool = False) -> float:
@@ -74,23 +76,7 @@ def ise_parseval(plant: FractionalTF, controller: FOPID, which: str = "setpoint"
         return math.inf
     tails = g(x_lo) / k_lo - g(x_hi) / k_hi
     if fast:
-        edges = np.linspace(x_lo, x_hi, max(int(4 * (x_hi - x_lo) / math.log(10)), 8) + 1)
-        a, b = edges[:-1], edges[1:]
-        whole = _gl_panels(g, a, b)
-        total = 0.0
-        for _ in range(10):  # split the panels whose halves disagree with the whole
-            mid = 0.5 * (a + b)
-            left, right = _gl_panels(g, a, mid), _gl_panels(g, mid, b)
-            halves = left + right
-            bad = np.abs(halves - whole) > 1e-11 * max(abs(total) + float(np.sum(np.abs(halves))), 1e-300)
-            total += float(np.sum(halves[~bad]))
-            if not bad.any():
-                break
-            a, b = np.concatenate([a[bad], mid[bad]]), np.concatenate([mid[bad], b[bad]])
-            whole = np.concatenate([left[bad], right[bad]])
-        else:
-            total += float(np.sum(halves[bad]))
-        return factor * (total + tails) / math.pi
+        return factor * (_split_panels(g, x_lo, x_hi, 1e-11, per_decade=ISE_PANELS_PER_DECADE) + tails) / math.pi
     # the certificate: adaptive 20-point Gauss-Legendre (nodes independent of the search's 12-point rule) to
     # CERTIFY_REL_TOL; quad (below) only where that does not converge within its panel budget
     total, err, ok = _adaptive_gl(g, x_lo, x_hi, CERTIFY_REL_TOL, _GL20, MAX_CERTIFY_PANELS)
@@ -150,7 +136,7 @@ def _shared_power_integrand(num: QuasiPolynomial, q: QuasiPolynomial):
     return g
 
 
-def _tail_slope(g, x_edge: float, side: float, which: str) -> tuple[float, float]:
+def _tail_slope(g, x_edge: float, side: float, which: str, slope_tol: float = 1e-7) -> tuple[float, float]:
     """``(x, k)``: a point beyond the band edge (``side`` -1 low, +1 high) and the log-log slope of g there.
 
     Ten e-folds beyond the edge when the integrand is representable there; closer (down to the
@@ -171,6 +157,7 @@ def _tail_slope(g, x_edge: float, side: float, which: str) -> tuple[float, float
     # be small): go further out (at most to w = 1e+-280, a bounded number of doublings) until the slope is
     # constant over the last two decades, so the analytic tail is a pure power law to ~1e-7 of itself.
     # Every candidate point (at most 7 doublings x 3 points) in one vectorised evaluation
+    # (``slope_tol``: that constancy, relative)
     exts = [10.0]
     while abs(x_edge + side * 2 * exts[-1]) < 645.0:
         exts.append(2 * exts[-1])
@@ -180,7 +167,7 @@ def _tail_slope(g, x_edge: float, side: float, which: str) -> tuple[float, float
     if far is not None:
         best = (x_edge + side * 10.0, far[0])
         for k in range(1, len(exts)):
-            if not abs(far[0] - far[1]) > 1e-7 * max(1.0, abs(far[0])):
+            if not abs(far[0] - far[1]) > slope_tol * max(1.0, abs(far[0])):
                 break
             nxt = slopes_of(vals[k])
             if nxt is None:
@@ -197,6 +184,28 @@ def _tail_slope(g, x_edge: float, side: float, which: str) -> tuple[float, float
             return x, k
     raise AnalysisError(f"ISE ({which}) by Parseval: the error spectrum is not representable in double precision "
                         f"near w = {math.exp(x_edge):.3g} rad/s (over/underflow), so its tail cannot be bounded")
+
+
+def _split_panels(g, x_lo: float, x_hi: float, rel_tol: float, rounds: int = 10, per_decade: float = 4,
+                  rule=None) -> float:
+    """The integral of g over [x_lo, x_hi]: Gauss-Legendre panels (12 points unless ``rule``; ``per_decade`` to
+    start), each split while its halves disagree with it by more than ``rel_tol`` of the running total (at
+    most ``rounds`` times)."""
+    edges = np.linspace(x_lo, x_hi, max(int(per_decade * (x_hi - x_lo) / math.log(10)), 8) + 1)
+    a, b = edges[:-1], edges[1:]
+    whole = _gl_panels(g, a, b, rule)
+    total = 0.0
+    for _ in range(rounds):  # split the panels whose halves disagree with the whole
+        mid = 0.5 * (a + b)
+        left, right = _gl_panels(g, a, mid, rule), _gl_panels(g, mid, b, rule)
+        halves = left + right
+        bad = np.abs(halves - whole) > rel_tol * max(abs(total) + float(np.sum(np.abs(halves))), 1e-300)
+        total += float(np.sum(halves[~bad]))
+        if not bad.any():
+            return total
+        a, b = np.concatenate([a[bad], mid[bad]]), np.concatenate([mid[bad], b[bad]])
+        whole = np.concatenate([left[bad], right[bad]])
+    return total + float(np.sum(halves[bad]))
 
 
 def _gl_panels(g, a: np.ndarray, b: np.ndarray, rule=None) -> np.ndarray:
@@ -342,11 +351,17 @@ def search_peak_abs(plant: FractionalTF, controller: FOPID, resp: TimeResponse) 
       second-order scheme on a smooth signal (~1e-5 relative on the seed problem), below the search's
       back-off.
     """
+    if resp.input == "custom":
+        return peak_abs(resp.u)
+    return _refined_peak(plant, controller, resp.input, resp.t_s, resp.u)
+
+
+def _refined_peak(plant: FractionalTF, controller: FOPID, which: str, t: np.ndarray, u: np.ndarray) -> float:
+    """:func:`search_peak_abs` of the stepping samples ``u`` on the uniform grid ``t``."""
     from autotune.analysis.stepping import stepping_linear
 
-    u, t = resp.u, resp.t_s
     n = len(u) - 1
-    if n < 2 or resp.input == "custom":
+    if n < 2:
         return peak_abs(u)
     h = float(t[1] - t[0])
     i_top = int(np.argmax(np.abs(u)))
@@ -354,7 +369,7 @@ def search_peak_abs(plant: FractionalTF, controller: FOPID, resp: TimeResponse) 
     m = PEAK_REFINE
     tf = np.arange(w * m + 1) * (h / m)   # finer than resp's grid, which resolves the loop's fastest mode
     with np.errstate(over="ignore", invalid="ignore"):
-        _, uf, ef, _ = stepping_linear(plant, controller, resp.input, tf)
+        _, uf, ef, _ = stepping_linear(plant, controller, which, tf)
     if not (np.all(np.isfinite(uf)) and np.all(np.isfinite(ef))):
         return peak_abs(u)   # a response that overflows has no peak to refine (an unstable loop)
     common = min(len(uf[::m]), w + 1)

@@ -333,15 +333,21 @@ def input_signals(which: str, n: int, signals: dict | None = None) -> tuple[np.n
 
 
 def stepping_linear(plant: FractionalTF, controller: FOPID, which: str, t_s: np.ndarray,
-                    signals: dict | None = None):
+                    signals: dict | None = None, kernel_samples: int | None = None):
     """Samples (y, u, e, r) of a linear FO-PI/PI loop for a unit step ``which`` or given
     ``signals`` (piecewise linear between samples: exact for such inputs up to the loop's
-    own interpolation)."""
+    own interpolation). ``kernel_samples`` (>= the grid's): the plant's kernels are taken as the
+    prefix of those on that longer grid (cached per plant), so windows of any length share one
+    kernel computation: the kernel of sample m does not depend on the grid's length (exactly for
+    integer-order plants; for fractional-order ones to their inverse Laplace's accuracy, ~1e-10)."""
     if controller.kd != 0.0:
         raise AnalysisError("the stepping mode handles PI and FO-PI controllers (Kd = 0)")
     n = len(t_s) - 1
     h = float(t_s[1] - t_s[0])
-    kg, cg = plant_kernels(plant, h, n)
+    if kernel_samples is not None and kernel_samples > n:
+        kg, cg = (x[: n + 1] for x in plant_kernels(plant, h, kernel_samples))
+    else:
+        kg, cg = plant_kernels(plant, h, n)
     cg = cg - kg                                   # the half-hat correction, times x_0
     kp, ki, lam = controller.kp, controller.ki, controller.lam
     if ki != 0.0:

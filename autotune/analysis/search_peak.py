@@ -1,0 +1,211 @@
+"""The search's peak |u| over a window proved to hold it: ``|u(t) - u_inf| <= M / sqrt(t)`` past the window.
+
+A search evaluation needs ``sup |u|`` of the setpoint (or load) step over the problem's horizon. The stepping
+run over the whole horizon (20 s at 5 ms: 4001 samples, FFT products) cost ~3.5 ms, though near the seed's
+optimum the peak sits in the first 0.1 s and u is back near its final value within a second. Here the same
+stepping scheme runs on a window ``[0, T]`` only (the same grid, kernels and samples: a causal scheme), ``T``
+chosen from a tail bound that holds for every later t (:func:`tail_decay`), so the value is the whole
+horizon's wherever the bound proves the tail lower, and the whole horizon is simulated where it cannot.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+
+from autotune.analysis.frequency import analysis_band
+from autotune.analysis.metrics import _refined_peak, _split_panels, _tail_slope, metric_step_s, search_peak_abs
+from autotune.errors import AnalysisError
+from autotune.models.controllers import FOPID
+from autotune.models.fractional_tf import FractionalTF
+
+#: the tail bound's ``M`` comes from a quadrature split to this relative accuracy, then raised by TAIL_MARGIN
+TAIL_REL_TOL = 1e-4
+TAIL_MARGIN = 1.05
+#: the power-law tails beyond the band where the integrand's log-log slope is constant to this (then counted twice)
+TAIL_SLOPE_TOL = 1e-2
+_GL8 = np.polynomial.legendre.leggauss(8)
+#: the first window of :func:`search_peak_u` has at least this many steps; each further one at least doubles
+MIN_WINDOW_STEPS = 16
+
+
+def search_peak_u(plant: FractionalTF, controller: FOPID, which: str, horizon_s: float, dt_s: float) -> float:
+    """The search's ``sup |u|`` over ``(0, horizon_s]`` (the value of :func:`search_peak_abs` on the stepping
+    response of step :func:`metric_step_s`), simulating only a window ``[0, T]`` proved to hold the peak.
+
+    Past ``T`` the tail bound of :func:`tail_decay` holds: ``|u(t) - u_inf| <= M / sqrt(t)``. The window grows
+    (at least doubling; from the bound at the lower bound ``|u(0+)|`` of the peak, or MIN_WINDOW_STEPS) until
+    that bound at ``T`` is below the window's peak, which is then the answer (nothing later is higher). Where
+    the bound is not available (``M`` infinite: lam <= 1/2, a jump of u after t = 0, no final value) or the window would
+    reach the horizon, the whole horizon is simulated. The samples of a window are those of the whole
+    horizon's run (a causal scheme on the same grid and kernels), so the value is the same as from
+    ``simulate`` over the horizon. For a stable loop (the caller has checked: the bound assumes it).
+    """
+    from autotune.analysis.simulate import simulate
+    from autotune.analysis.stepping import plant_kernels, stepping_linear
+
+    h = metric_step_s(plant, controller, horizon_s, dt_s)
+    n_all = int(round(horizon_s / h))
+    decay = tail_decay(plant, controller, which) if controller.kd == 0.0 else None
+    n = n_all
+    if decay is not None:
+        u_inf, big_m = decay
+        d0 = float(plant_kernels(plant, h, n_all)[1][0])   # the plant's direct feedthrough, kappa0_0
+        kp = controller.kp
+        u0 = abs(kp / (1.0 + d0 * kp)) * (1.0 if which == "setpoint" else abs(d0) if which == "load" else 1.0)
+        n = _window_steps(u0, u_inf, big_m, h, n_all) or MIN_WINDOW_STEPS
+    while n < n_all:
+        t = np.arange(n + 1) * h
+        with np.errstate(over="ignore", invalid="ignore"):
+            _, u, _, _ = stepping_linear(plant, controller, which, t, kernel_samples=n_all)
+        if not np.all(np.isfinite(u)):
+            break   # the whole run says what happens (an unstable loop: cut, with a note)
+        peak = _refined_peak(plant, controller, which, t, u)
+        tail = abs(u_inf) + big_m / math.sqrt(n * h)
+        if tail <= peak:
+            return peak
+        n = max(_window_steps(peak, u_inf, big_m, h, n_all) or 4 * n, 2 * n)   # None: u not yet past u_inf
+    resp = simulate(plant, controller, which, horizon_s, h, "stepping")
+    return search_peak_abs(plant, controller, resp)
+
+
+def _window_steps(peak: float, u_inf: float, big_m: float, h: float, n_all: int) -> int | None:
+    """Steps of a window past whose end the tail bound ``|u_inf| + M / sqrt(t)`` is below ``peak``
+    (``n_all``, the whole grid, when it never is within it; None when ``peak <= |u_inf|``: no window is)."""
+    gap = peak - abs(u_inf)
+    if not gap > 0:
+        return None
+    t_need = (big_m / gap) ** 2
+    if not t_need < n_all * h:
+        return n_all
+    return min(max(int(math.ceil(t_need / h * (1 + 1e-9))) + 1, MIN_WINDOW_STEPS), n_all)
+
+
+def tail_decay(plant: FractionalTF, controller: FOPID, which: str) -> tuple[float, float] | None:
+    """``(u_inf, M)`` with ``|u(t) - u_inf| <= M / sqrt(t)`` for every ``t > 0`` (a unit step ``which`` into a
+    stable loop, u the controller's output), or None when this cannot be stated (see below).
+
+    With ``W`` the transfer function from the step to u (``C/(1 + CG)`` for the setpoint, ``-CG/(1 + CG)``
+    for the load, ``-C/(1 + CG)`` for the output) and ``x = u - u_inf``: ``x(t) = -int_t^inf x'``, so by
+    Cauchy-Schwarz ``|x(t)| <= (int_t^inf s^2 x'(s)^2 ds)^(1/2) t^(-1/2)``, and ``t x'(t)`` (t > 0) is the
+    inverse transform of ``-W'(s)`` (``x'`` is the impulse response of ``W - W(inf)``), so by Parseval
+    ``M^2 = int_0^inf t^2 x'^2 dt = (1/pi) int_0^inf |W'(jw)|^2 dw``. That is finite when ``|W'|^2 w`` decays
+    at both ends of the band: not for lam <= 1/2 (``W' ~ s^(lam - 1)`` at s -> 0) nor where u jumps after
+    t = 0 (a biproper path with a dead time: ``|W'|`` does not decay). The integral: composite 8-point
+    Gauss-Legendre on decade panels of log w split to TAIL_REL_TOL, power-law tails beyond the band (as
+    :func:`ise_parseval`, the slope constant to TAIL_SLOPE_TOL, each tail counted twice), ``M`` then raised
+    by TAIL_MARGIN: a numerical bound, not interval arithmetic. None also when ``u_inf`` is not a finite
+    number (u grows or the plant blocks s = 0)."""
+    u_inf = _final_u(plant, controller, which)
+    if u_inf is None:
+        return None
+    def g(x):   # |dW/dw|^2 w at w = e^x (|dW/dw| = |W'(jw)|)
+        w = np.exp(np.asarray(x, dtype=float))
+        return _dw_squared(controller, which, w, *_plant_jw(plant, w))
+
+    # where to start looking for the power laws: three decades beyond the plant's and the controller's breaks
+    # (the slopes are then checked constant, as for the ISE)
+    kp, ki, lam = controller.kp, controller.ki, controller.lam
+    c_break = [(abs(ki) / abs(kp)) ** (1.0 / lam)] if (kp and ki and lam > 0) else []
+    lo, hi = _plant_band(plant, tuple(c_break))
+    if not (1e-250 < lo and hi < 1e250):
+        return None
+    try:
+        x_lo, k_lo = _tail_slope(g, math.log(lo), -1.0, which, TAIL_SLOPE_TOL)
+        x_hi, k_hi = _tail_slope(g, math.log(hi), +1.0, which, TAIL_SLOPE_TOL)
+    except AnalysisError:
+        return None
+    if not (k_lo > 1e-6 and k_hi < -1e-6):
+        return None
+    i0, i1 = math.floor(x_lo / _LN10) - _DECADES[0], math.ceil(x_hi / _LN10) - _DECADES[0]
+    if 0 <= i0 < i1 <= _DECADES.size:   # whole decades of the plant's cached grid
+        x_lo, x_hi = (_DECADES[0] + i0) * _LN10, (_DECADES[0] + i1) * _LN10
+        w, gg, g_w = (v[:, i0:i1] for v in _plant_decades(plant))
+        vals = _dw_squared(controller, which, w, gg, g_w)
+        whole = 0.5 * _LN10 * (vals[0] @ _GL8[1])
+        halves = 0.25 * _LN10 * ((vals[1] + vals[2]) @ _GL8[1])
+        bad = ~(np.abs(halves - whole) <= TAIL_REL_TOL * float(np.sum(np.abs(halves))))
+        body = float(np.sum(halves[~bad])) + sum(   # a decade whose halves disagree: split adaptively
+            _split_panels(g, x_lo + k * _LN10, x_lo + (k + 1) * _LN10, TAIL_REL_TOL, rule=_GL8)
+            for k in np.nonzero(bad)[0])
+    else:
+        body = _split_panels(g, x_lo, x_hi, TAIL_REL_TOL, per_decade=1, rule=_GL8)
+    tails = 2.0 * float(g(x_lo) / k_lo - g(x_hi) / k_hi)   # counted twice: the fitted power law may be off
+    m2 = (body + tails) / math.pi
+    if not (math.isfinite(m2) and m2 >= 0):
+        return None
+    return u_inf, TAIL_MARGIN * math.sqrt(m2)
+
+
+def _dw_squared(controller: FOPID, which: str, w: np.ndarray, gg: np.ndarray, g_w: np.ndarray) -> np.ndarray:
+    """``|dW/dw|^2 w`` from the plant's ``G(jw)`` and ``dG/dw`` at w (W: the step-to-u transfer function)."""
+    kp, ki, lam = controller.kp, controller.ki, controller.lam
+    with np.errstate(all="ignore"):
+        rot = (ki * complex(math.cos(lam * math.pi / 2), -math.sin(lam * math.pi / 2))) * w ** (-lam)
+        c, c_w = kp + rot, (-lam) * rot / w                           # C = Kp + Ki (jw)^-lam and dC/dw
+        dw = (c_w * gg + c * g_w) if which == "load" else (c_w - c * c * g_w)
+        return (dw.real ** 2 + dw.imag ** 2) / np.abs(1.0 + c * gg) ** 4 * w
+
+
+def _plant_jw(plant: FractionalTF, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``G(jw)`` and ``dG/dw``."""
+    with np.errstate(all="ignore"):
+        num, den = plant.num.at_jw(w), plant.den.at_jw(w)
+        gg = num / den
+        return gg, (plant.num.at_jw_dw(w) - gg * plant.den.at_jw_dw(w)) / den
+
+
+def _plant_band(plant: FractionalTF, extra: tuple) -> tuple[float, float]:
+    """:func:`analysis_band` of the plant's delay-free numerator and denominator with ``extra`` and 1 rad/s."""
+    lo, hi = _plant_breaks(plant)
+    pts = [v for v in extra if math.isfinite(v) and v > 0]
+    return min([lo] + [v * 1e-3 for v in pts]), max([hi] + [v * 1e3 for v in pts])
+
+
+@functools.lru_cache(maxsize=32)   # by content
+def _plant_breaks(plant: FractionalTF) -> tuple[float, float]:
+    return analysis_band(plant.num.without_delay(), plant.den.without_delay(), extra=[1.0])
+
+
+_LN10 = math.log(10.0)
+#: the decades of w (rad/s) where :func:`tail_decay` takes G once per plant (8-point nodes of each decade and
+#: of its two halves)
+_DECADES = np.arange(-60, 61)
+
+
+@functools.lru_cache(maxsize=32)   # by content: FractionalTF is hashable by value
+def _plant_decades(plant: FractionalTF):
+    """``(w, G(jw), dG/dw)``, each of shape (3, decades, 8), at the 8-point Gauss-Legendre nodes (in log w) of
+    every decade of _DECADES ([0]) and of its lower ([1]) and upper ([2]) halves."""
+    a = _DECADES * _LN10
+    half = 0.5 * _LN10
+    nodes = np.array([(lo + span * (_GL8[0] + 1.0) / 2.0) for lo, span in
+                      ((a[:, None], _LN10), (a[:, None], half), (a[:, None] + half, half))])
+    w = np.exp(nodes)
+    gg, g_w = _plant_jw(plant, w.ravel())
+    return w, gg.reshape(w.shape), g_w.reshape(w.shape)
+
+
+def _final_u(plant: FractionalTF, controller: FOPID, which: str) -> float | None:
+    """``lim u(t)``, t -> inf (= W(0)) of a stable loop for a unit step ``which``; None when not finite or
+    not stated here."""
+    g0 = plant.dc_gain()
+    kp, ki = controller.kp, controller.ki
+    integral = ki != 0.0 and controller.lam > 0
+    if which == "load":
+        if g0 == 0.0:
+            return None
+        if integral or math.isinf(g0):
+            return -1.0
+        return -kp * g0 / (1.0 + kp * g0) if 1.0 + kp * g0 != 0 else None
+    sign = 1.0 if which == "setpoint" else -1.0
+    if math.isinf(g0):
+        return 0.0
+    if integral:
+        return sign / g0 if g0 != 0.0 else None
+    return sign * kp / (1.0 + kp * g0) if 1.0 + kp * g0 != 0 else None
+
+
+__all__ = ["search_peak_u", "tail_decay", "TAIL_MARGIN", "MIN_WINDOW_STEPS"]
