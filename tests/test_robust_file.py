@@ -24,20 +24,30 @@ def _motor(m: dict):
 
 @pytest.mark.parametrize("kind,extra", [("latin_hypercube", "cases = 5\nseed = 3\n"), ("monte_carlo", "cases = 4\n"),
                                         ("grid", "levels = 3\n"), ("corners", "")])
-def test_members_are_the_study_sampling_of_the_box(kind, extra):
-    from autotune.batch.study import _sample  # the study's own sampler: the two must agree row for row
+def test_members_are_the_study_cases_of_the_same_box(kind, extra, tmp_path):
+    """The same [perturbation] keys give a plant set's members and a study's cases: the same plants, in the same
+    order, each the DC motor built directly from its multipliers (both read the box through the models layer's
+    sampler and parameter paths; this checks everything around it: the nominal values, the scaling, the order)."""
+    from autotune.batch.study import load_study
 
     text = (ROOT / "problems" / "dc_motor_robust.toml").read_text()
     head, tail = text.split("[plant_set.perturbation]")
     body = tail.split("[controller]")[1]
     pert = f'sampling = "{kind}"\n{extra}relative = {{ J = 0.2, R = 0.1 }}\n'
     p = load_problem_dict(tomllib.loads(head + "[plant_set.perturbation]\n" + pert + "[controller]" + body))
-    table = tomllib.loads(pert)
-    rows = _sample(kind, table, {"J": 0.2, "R": 0.1}, table.get("seed", 0))
-    assert len(p.plant_set) == 1 + len(rows) and p.plant_set.members[0] == p.plant
-    for g, row in zip(p.plant_set.members[1:], rows):
-        want = _motor({"J": row[0], "R": row[1]})
+    single = head.split("[plant_set]")[0] + "[controller]" + body.replace('aggregate = "worst"', "")
+    (tmp_path / "p.toml").write_text(single)
+    (tmp_path / "s.toml").write_text('schema = "autotune.study/1"\nproblem = "p.toml"\n[perturbation]\n' + pert
+                                     + '[[strategy]]\nname = "f"\nfixed = { kp = 2, ki = 1 }\n')
+    study = load_study(tmp_path / "s.toml")
+    assert len(p.plant_set) == len(study.cases) > 1 and p.plant_set.members[0] == p.plant
+    assert study.cases[0].multipliers == {"J": 1.0, "R": 1.0}
+    for g, case in zip(p.plant_set.members, study.cases):
+        want = _motor(case.multipliers)
+        assert study.problem_for(case).plant == g
         assert g.num.terms == want.num.terms and g.den.terms == want.den.terms
+    rows = np.array([[c.multipliers["J"], c.multipliers["R"]] for c in study.cases[1:]])
+    assert len({tuple(r) for r in rows}) == len(rows) and (np.abs(rows - 1.0) <= [0.2 + 1e-15, 0.1 + 1e-15]).all()
 
 
 def test_the_verification_sample_is_independent_and_holds_the_corners():

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import copy
 import hashlib
-import itertools
 import json
 import re
 import tomllib
@@ -23,7 +22,9 @@ import numpy as np
 
 from autotune.batch.case import WARM_STARTS
 from autotune.errors import ProblemFileError
+from autotune.io.plant_set_file import half_widths, nominal_value
 from autotune.io.problem_file import _fail, _integer, _number, _table, _unknown, load_problem_dict
+from autotune.models import perturbation
 from autotune.problem import FAMILIES, Problem
 
 SCHEMA = "autotune.study/1"
@@ -33,8 +34,6 @@ RELAY_RULES = ("ziegler_nichols", "tyreus_luyben", "amigo_frequency")
 #: at most this many cases in one study (checked before sampling or building anything)
 MAX_CASES = 100_000
 MAX_STRATEGIES = 64
-_DC_PARAMS = ("J", "b", "K", "R", "L")
-_TERM_PARAM = re.compile(r"^(num|den)\[(\d+)\]\.(coef|order)$")
 _TUNE_KEYS = {"family", "solver", "seed", "starts", "polish"}  # and, for kind tune, warm_start (WARM_STARTS)
 
 
@@ -91,7 +90,7 @@ class Study:
         """The ``[plant]`` table of the case (the problem file's, with the perturbed values)."""
         data = copy.deepcopy(dict(self.problem_data["plant"]))
         for name, value in case.values.items():
-            _set_param(data, name, value)
+            perturbation.set_param(data, name, value)
         return data
 
     def problem_data_for(self, case: Case) -> dict:
@@ -111,93 +110,20 @@ class Study:
                                  f"plant: {exc}") from None
 
 
-def _param_path(name: str) -> tuple:
-    """Where a parameter sits in the plant table."""
-    if name in _DC_PARAMS:
-        return ("dc_motor", name)
-    if name == "delay_s":
-        return ("delay_s",)
-    m = _TERM_PARAM.match(name)
-    return (m.group(1), int(m.group(2)), 0 if m.group(3) == "coef" else 1)
-
-
-def _get_param(plant: dict, name: str):
-    node = plant
-    for k in _param_path(name):
-        node = node[k]
-    return node
-
-
-def _set_param(plant: dict, name: str, value: float):
-    path = _param_path(name)
-    node = plant
-    for k in path[:-1]:
-        node = node[k]
-    node[path[-1]] = value
-
-
-def _check_param(plant: dict, name: str, key: str) -> float:
-    """The nominal value of a perturbed parameter; errors say why it cannot be perturbed."""
-    if name in _DC_PARAMS:
-        if "dc_motor" not in plant:
-            _fail(key, f"{name} is a [plant.dc_motor] parameter; this problem's plant has no [plant.dc_motor] "
-                       "(perturb num/den terms as \"den[1].coef\", \"den[0].order\" or delay_s)")
-        value = plant["dc_motor"].get(name)
-    elif name == "delay_s":
-        value = plant.get("delay_s", 0.0)
-    else:
-        m = _TERM_PARAM.match(name)
-        if not m:
-            _fail(key, f"unknown parameter {name!r}: perturb J, b, K, R, L of [plant.dc_motor], delay_s, or "
-                       "terms of a num/den plant as \"num[i].coef\", \"den[i].order\"")
-        side, i = m.group(1), int(m.group(2))
-        terms = plant.get(side)
-        if not isinstance(terms, list):
-            _fail(key, f"{name} needs a plant given by num/den terms; this problem's plant has no {side}")
-        if i >= len(terms):
-            _fail(key, f"{name}: plant.{side} has {len(terms)} terms (indices 0..{len(terms) - 1})")
-        value = terms[i][0 if m.group(3) == "coef" else 1]
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        _fail(key, f"{name} is not a number in the problem file")
-    if value == 0:
-        _fail(key, f"{name} is 0 in the problem file: a relative perturbation of 0 is always 0")
-    return float(value)
-
-
-def _half_widths(table, key: str) -> dict[str, float]:
-    table = _table(table, key)
-    if not table:
-        _fail(key, "empty: name at least one parameter with its relative half-width")
-    out = {}
-    for name, h in table.items():
-        v = _number(h, f"{key}.{name}")
-        if not 0.0 <= v < 1.0:
-            _fail(f"{key}.{name}", f"a relative half-width must lie in [0, 1) (1 or more reaches 0 or flips the "
-                                   f"sign), got {v:g}")
-        out[name] = v
-    return out
-
-
 def _sample(kind: str, pert: dict, half: dict[str, float], seed: int) -> np.ndarray:
-    """Multipliers, one row per sampled case (parameters in file order)."""
+    """Multipliers, one row per sampled case (parameters in file order): the study's counts checked, then
+    :func:`autotune.models.perturbation.sample` (the sampler of plant sets too)."""
     d = len(half)
-    h = np.array(list(half.values()))
+    n, levels = 0, 2
     if kind in ("latin_hypercube", "monte_carlo"):
         if "cases" not in pert:
             _fail("perturbation.cases", f"missing (sampling {kind!r} needs the number of cases)")
         n = _integer(pert["cases"], "perturbation.cases")
         if not 1 <= n <= MAX_CASES:
             _fail("perturbation.cases", f"must lie in [1, {MAX_CASES}], got {n}")
-        if kind == "latin_hypercube":
-            from scipy.stats import qmc
-
-            u = qmc.LatinHypercube(d, rng=np.random.default_rng(seed)).random(n)
-        else:
-            u = np.random.default_rng(seed).random((n, d))
-        return 1.0 + h * (2.0 * u - 1.0)
-    if "cases" in pert:
+    elif "cases" in pert:
         _fail("perturbation.cases", f"not used with sampling {kind!r} (its cases follow from the parameters)")
-    if kind == "grid":
+    elif kind == "grid":
         if "levels" not in pert:
             _fail("perturbation.levels", "missing (sampling 'grid' needs levels per parameter, >= 2)")
         levels = _integer(pert["levels"], "perturbation.levels")
@@ -206,13 +132,9 @@ def _sample(kind: str, pert: dict, half: dict[str, float], seed: int) -> np.ndar
         if levels ** d > MAX_CASES:
             _fail("perturbation.levels", f"{levels} levels over {d} parameters make {levels ** d} cases; the limit "
                                          f"is {MAX_CASES}")
-        axis = np.linspace(-1.0, 1.0, levels)
-    else:  # corners
-        if 2 ** d > MAX_CASES:
-            _fail("perturbation.relative", f"{d} parameters have {2 ** d} corners; the limit is {MAX_CASES}")
-        axis = np.array([-1.0, 1.0])
-    grid = np.array(list(itertools.product(axis, repeat=d)), dtype=float).reshape(-1, d)
-    return 1.0 + h * grid
+    elif 2 ** d > MAX_CASES:  # corners
+        _fail("perturbation.relative", f"{d} parameters have {2 ** d} corners; the limit is {MAX_CASES}")
+    return perturbation.sample(kind, list(half.values()), n, seed, levels)
 
 
 def _list_cases(raw, key: str) -> tuple[list[str], np.ndarray]:
@@ -358,13 +280,13 @@ def load_study_dict(data: dict, path: Path) -> Study:
             _fail("perturbation.relative", f"missing (sampling {kind!r} needs the relative half-widths)")
         if "levels" in pert and kind != "grid":
             _fail("perturbation.levels", "only for sampling 'grid'")
-        half = _half_widths(pert["relative"], "perturbation.relative")
+        half = half_widths(pert["relative"], "perturbation.relative")
         params = list(half)
         keys = {n: f"perturbation.relative.{n}" for n in params}
         for n in params:
-            _check_param(plant, n, keys[n])
+            nominal_value(plant, n, keys[n])
         mult = _sample(kind, pert, half, seed)
-    nominal_values = {n: _check_param(plant, n, keys[n]) for n in params}
+    nominal_values = {n: nominal_value(plant, n, keys[n]) for n in params}
     if "plant" in pdata and "expr" in plant and any(n != "delay_s" for n in params):
         _fail(keys[next(n for n in params if n != "delay_s")], "an expr plant cannot be perturbed term by term; "
                                                                  "give it as num/den terms")

@@ -34,14 +34,16 @@ SAMPLINGS = ("latin_hypercube", "monte_carlo", "grid", "corners")
 MAX_VERIFY = 100_000
 
 
-def _nominal_value(plant: dict, name: str, key: str) -> float:
-    """The base value of a perturbed parameter; errors say why it cannot be perturbed."""
+def nominal_value(plant: dict, name: str, key: str) -> float:
+    """The base value of a perturbed parameter of the ``[plant]`` table ``plant``; errors (at ``key``) say why
+    it cannot be perturbed. Study files (:mod:`autotune.batch.study`) check their parameters with it too."""
     path = pert.param_path(name)
     if path is None:
         _fail(key, f"unknown parameter {name!r}: perturb J, b, K, R, L of [plant.dc_motor], delay_s, or terms of "
                    "a num/den plant as \"num[i].coef\", \"den[i].order\"")
     if path[0] == "dc_motor" and "dc_motor" not in plant:
-        _fail(key, f"{name} is a [plant.dc_motor] parameter; this problem's plant has no [plant.dc_motor]")
+        _fail(key, f"{name} is a [plant.dc_motor] parameter; this problem's plant has no [plant.dc_motor] "
+                   "(perturb num/den terms as \"den[1].coef\", \"den[0].order\" or delay_s)")
     if path[0] in ("num", "den"):
         terms = plant.get(path[0])
         if not isinstance(terms, list):
@@ -61,7 +63,8 @@ def _nominal_value(plant: dict, name: str, key: str) -> float:
     return float(node)
 
 
-def _half_widths(table, key: str) -> dict[str, float]:
+def half_widths(table, key: str) -> dict[str, float]:
+    """The table of relative half-widths (parameter -> h in [0, 1)), in file order."""
     table = _table(table, key)
     if not table:
         _fail(key, "empty: name at least one parameter with its relative half-width")
@@ -100,9 +103,9 @@ def _sampled(table: dict, plant_table: dict, key: str):
         _fail(f"{key}.sampling", f"must be one of {', '.join(SAMPLINGS)}, got {kind!r}{extra}")
     if "relative" not in table:
         _fail(f"{key}.relative", "missing (the relative half-widths, e.g. { J = 0.2, R = 0.2 })")
-    half = _half_widths(table["relative"], f"{key}.relative")
+    half = half_widths(table["relative"], f"{key}.relative")
     params = tuple(half)
-    nominal = tuple(_nominal_value(plant_table, n, f"{key}.relative.{n}") for n in params)
+    nominal = tuple(nominal_value(plant_table, n, f"{key}.relative.{n}") for n in params)
     if "expr" in plant_table and any(n != "delay_s" for n in params):
         _fail(f"{key}.relative", "an expr plant cannot be perturbed term by term; give it as num/den terms")
     seed = _integer(table.get("seed", 0), f"{key}.seed")
@@ -204,7 +207,7 @@ def verification_plants(plant_set: PlantSet, n: int = 256, with_corners: bool = 
 
     box = plant_set.box
     table = json.loads(box.plant_table)
-    nominal = tuple(_nominal_value(table, name, "plant_set.perturbation.relative") for name in box.params)
+    nominal = tuple(nominal_value(table, name, "plant_set.perturbation.relative") for name in box.params)
     rows = pert.latin_hypercube(box.half_widths, n, pert.independent_seed(box.seed)) if n else \
         np.zeros((0, len(box.params)))
     labels = [f"v{j + 1} ({_label(box.params, r)})" for j, r in enumerate(rows)]

@@ -2,8 +2,8 @@
 
 The parameters of a plant table are ``[plant.dc_motor]``'s J, b, K, R, L, ``delay_s``, or the terms of a
 ``num``/``den`` plant as ``"num[i].coef"``, ``"den[i].order"``; :func:`param_path` says where one sits in the
-table. Half-widths are relative: ``J = 0.2`` samples J in [0.8 J0, 1.2 J0]. Study files (batch) and plant sets
-(problem files) sample the same way; the batch's own copy is ``autotune.batch.study._sample``.
+table. Half-widths are relative: ``J = 0.2`` samples J in [0.8 J0, 1.2 J0]. Study files
+(:mod:`autotune.batch.study`) and plant sets (:mod:`autotune.io.plant_set_file`) both sample with :func:`sample`.
 """
 
 from __future__ import annotations
