@@ -132,7 +132,8 @@ def tail_decay(plant: FractionalTF, controller: FOPID, which: str) -> tuple[floa
             for k in np.nonzero(bad)[0])
     else:
         body = _split_panels(g, x_lo, x_hi, TAIL_REL_TOL, per_decade=1, rule=_GL8)
-    tails = 2.0 * float(g(x_lo) / k_lo - g(x_hi) / k_hi)   # counted twice: the fitted power law may be off
+    g_lo, g_hi = g(np.array([x_lo, x_hi]))
+    tails = 2.0 * float(g_lo / k_lo - g_hi / k_hi)   # counted twice: the fitted power law may be off
     m2 = (body + tails) / math.pi
     if not (math.isfinite(m2) and m2 >= 0):
         return None
