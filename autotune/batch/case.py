@@ -22,6 +22,11 @@ Strategy kinds (``strategy.kind`` / ``strategy.spec``, see :data:`SPEC_KEYS`):
   :class:`AnalysisError` (no controller: the runner stores the job as an error).
 - ``fixed``: the given ``kp``, ``ki``, ``lam`` (default 1).
 - ``nominal``: ``design`` from :func:`nominal_design` (tuned once on the nominal plant).
+- ``robust``: ``design`` from :func:`robust_design`: tuned once on the study's own cases as one plant set
+  (``aggregate`` of the members' objectives, ``worst`` by default, see :data:`autotune.problem.AGGREGATES`;
+  every constraint on every member), then certified on each case as ``nominal`` is. Every case is a member,
+  so a design the set's certificate calls feasible is feasible on every row, and the largest row objective
+  is the set's worst member objective.
 """
 
 from __future__ import annotations
@@ -50,12 +55,14 @@ INT_COLUMNS = ("case_id", "nfev")
 BOOL_COLUMNS = ("stable", "feasible")
 STR_COLUMNS = ("strategy", "status", "solver_status", "error", "method", "notes")
 
-KINDS = ("tune", "relay", "fixed", "nominal")
+KINDS = ("tune", "relay", "fixed", "nominal", "robust")
 #: The keys each strategy kind accepts (``None``: required).
 SPEC_KEYS = {
     "tune": {"family": None, "solver": "nlopt:LN_COBYLA", "starts": 1, "seed": 0, "polish": None,
              "warm_start": "none"},
     "nominal": {"family": None, "solver": "nlopt:LN_COBYLA", "starts": 1, "seed": 0, "polish": None},
+    "robust": {"family": None, "aggregate": "worst", "solver": "nlopt:LN_COBYLA", "starts": 1, "seed": 0,
+               "polish": None},
     "relay": {"rule": "ziegler_nichols"},
     "fixed": {"kp": None, "ki": None, "lam": 1.0},
 }
@@ -70,6 +77,14 @@ def uses_nominal(strategy) -> bool:
     from the nominal optimum)."""
     return strategy.kind == "nominal" or (strategy.kind == "tune" and
                                           dict(strategy.spec or {}).get("warm_start", "none") == "nominal")
+
+
+def held_design(strategy) -> str | None:
+    """The job a strategy's case jobs depend on: ``"nominal"`` (:func:`uses_nominal`), ``"robust"`` (its tune on
+    the plant set of all cases) or None."""
+    if uses_nominal(strategy):
+        return "nominal"
+    return "robust" if strategy.kind == "robust" else None
 
 
 def _fail(strategy, key: str | None, msg: str):
@@ -92,7 +107,7 @@ def check_strategy(strategy) -> dict:
         if key not in allowed:
             _fail(strategy, key, f"unknown key (allowed: {', '.join(allowed)})")
     out = {k: spec.get(k, v) for k, v in allowed.items()}
-    if strategy.kind in ("tune", "nominal"):
+    if strategy.kind in ("tune", "nominal", "robust"):
         if out["family"] is not None and out["family"] not in ("fopi", "pi"):
             _fail(strategy, "family", f"must be 'fopi' or 'pi', got {out['family']!r}")
         for key in ("solver", "polish"):
@@ -106,6 +121,15 @@ def check_strategy(strategy) -> dict:
         if strategy.kind == "tune" and out["warm_start"] not in WARM_STARTS:
             _fail(strategy, "warm_start", f"must be one of {', '.join(map(repr, WARM_STARTS))}, "
                                           f"got {out['warm_start']!r}")
+        if strategy.kind == "robust":
+            from autotune.problem import AGGREGATES
+
+            if out["aggregate"] not in AGGREGATES:
+                _fail(strategy, "aggregate", f"must be one of {', '.join(AGGREGATES)}, got {out['aggregate']!r}")
+            for key in ("solver", "polish"):
+                if (out[key] or "").split(":")[0] in ("casadi", "cvxpy"):
+                    _fail(strategy, key, f"{out[key]!r} formulates one plant alone; a plant set needs a solver of "
+                                         "f and g (nlopt, scipy, multistart)")
     elif strategy.kind == "relay":
         if out["rule"] not in RULE_NAMES:
             _fail(strategy, "rule", f"must be one of {', '.join(RULE_NAMES)}, got {out['rule']!r}")
@@ -137,6 +161,21 @@ def nominal_design(problem: Problem, strategy) -> dict:
     r = _tune(problem, spec)
     c = r.controller
     return {"kp": c.kp, "ki": c.ki, "lam": c.lam, "solver_status": r.status.value, "nfev": int(r.nfev)}
+
+
+def robust_design(problem: Problem, strategy) -> dict:
+    """kind ``robust``: tune once on ``problem``, whose plant set is the study's cases; the design as
+    :func:`nominal_design` gives it, plus the set's certificate: its ``objective`` (the aggregate),
+    ``worst_objective`` (the largest member objective), ``feasible``, ``max_violation`` and ``members``."""
+    if problem.plant_set is None:
+        raise ValueError(f"strategy {strategy.name!r}: kind 'robust' tunes over a plant set; the problem has none")
+    spec = check_strategy(strategy)
+    r = _tune(problem, spec)
+    c, ev = r.controller, r.certificate
+    return {"kp": c.kp, "ki": c.ki, "lam": c.lam, "solver_status": r.status.value, "nfev": int(r.nfev),
+            "aggregate": spec["aggregate"], "objective": float(ev.objective),
+            "worst_objective": max(float(m.objective) for m in ev.members), "feasible": bool(ev.feasible),
+            "max_violation": float(ev.max_violation), "members": len(ev.members)}
 
 
 #: setpoint-step metrics that y alone gives (e = r - y, the library's definition of e)
@@ -227,7 +266,8 @@ def run_case(problem: Problem, strategy, design: Mapping | None = None) -> dict:
     """The result fields (:data:`RESULT_FIELDS`) of ``strategy`` on ``problem`` (one perturbed plant).
 
     ``design``: the strategy's nominal design (:func:`nominal_design`) for kind ``nominal`` (tuned here when
-    None) and for a ``tune`` with ``warm_start = "nominal"`` (its warm start; a cold start when None).
+    None) and for a ``tune`` with ``warm_start = "nominal"`` (its warm start; a cold start when None); the
+    robust design (:func:`robust_design`, required) for kind ``robust``.
 
     A design that misses the problem's constraints is a row with ``feasible = False``; an analysis that
     cannot answer raises (the runner stores the job with its error)."""
@@ -264,15 +304,25 @@ def run_case(problem: Problem, strategy, design: Mapping | None = None) -> dict:
     if kind == "fixed":
         c = FOPID(float(spec["kp"]), float(spec["ki"]), float(spec["lam"]))
         return _row(strategy, problem, c, evaluate(problem, c, _CERTIFY), "fixed", 0)
-    # nominal: the design tuned once on the nominal plant
-    d = dict(design) if design is not None else nominal_design(problem, strategy)
+    # nominal, robust: a design tuned once (on the nominal plant, on the set of all cases), held on this case
+    if kind == "robust":
+        if design is None:
+            raise ValueError(f"strategy {strategy.name!r}: kind 'robust' needs its design (robust_design over "
+                             "the study's cases)")
+        d = dict(design)
+    else:
+        d = dict(design) if design is not None else nominal_design(problem, strategy)
     for key in ("kp", "ki", "lam"):
         if key not in d:
-            raise ValueError(f"strategy {strategy.name!r}: the nominal design lacks {key!r}")
+            raise ValueError(f"strategy {strategy.name!r}: the {kind} design lacks {key!r}")
     c = FOPID(float(d["kp"]), float(d["ki"]), float(d["lam"]))
-    status = f"nominal ({d['solver_status']})" if "solver_status" in d else "nominal"
-    return _row(strategy, problem, c, evaluate(problem, c, _CERTIFY), status, 0)
+    status = f"{kind} ({d['solver_status']})" if "solver_status" in d else kind
+    why = []
+    if kind == "robust" and "members" in d:
+        why = [f"robust design over {d['members']} cases ({d['aggregate']}): set objective {d['objective']:.9g}, "
+               + ("feasible on every case" if d["feasible"] else f"infeasible (max violation {d['max_violation']:.3g})")]
+    return _row(strategy, problem, c, evaluate(problem, c, _CERTIFY), status, 0, extra_notes=why)
 
 
 __all__ = ["ROW_COLUMNS", "RESULT_FIELDS", "ROW_METRICS", "SPEC_KEYS", "WARM_STARTS", "check_strategy",
-           "nominal_design", "row_metrics", "run_case", "uses_nominal"]
+           "held_design", "nominal_design", "robust_design", "row_metrics", "run_case", "uses_nominal"]

@@ -4,7 +4,9 @@ Every (case, strategy) is one job whose key hashes what determines its row: the 
 perturbed values), the problem's design space, objective, constraints, relay and evaluation settings, the
 strategy (name, kind, spec), the case id and autotune's version; the jobs of a ``nominal`` strategy and of a
 ``tune`` strategy with ``warm_start = "nominal"`` also hash the key of the one nominal tune they depend on (its
-own job, stored too, run first: the held design, or the warm start of every case).
+own job, stored too, run first: the held design, or the warm start of every case). Those of a ``robust``
+strategy hash the key of its one tune over the plant set of all cases (:func:`robust_key`: every case's plant
+values; its own job, stored as kind ``robust``, run first with the nominal tunes).
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import sys
 import time
 from pathlib import Path
 
-from autotune.batch.case import uses_nominal
+from autotune.batch.case import held_design
 from autotune.batch.progress import Progress
 from autotune.batch.runner import Job, Outcome, make_backend
 from autotune.batch.store import Store
@@ -42,8 +44,23 @@ def nominal_key(study: Study, strategy: Strategy) -> str:
                          "problem": _problem_rest(study), "strategy": strategy.content()})
 
 
-def case_key(study: Study, case: Case, strategy: Strategy) -> str:
-    dep = nominal_key(study, strategy) if uses_nominal(strategy) else None
+def robust_key(study: Study, strategy: Strategy) -> str:
+    """The key of a ``robust`` strategy's tune: the base plant table and every case's perturbed values (what
+    makes the plant set), the rest of the problem, the strategy."""
+    cases = [[c.case_id, dict(c.values)] for c in sorted(study.cases, key=lambda c: c.case_id)]
+    return content_hash({"autotune": __version__, "kind": "robust", "plant": study.problem_data["plant"],
+                         "cases": cases, "problem": _problem_rest(study), "strategy": strategy.content()})
+
+
+def design_key(study: Study, strategy: Strategy) -> str | None:
+    """The key of the design job the strategy's case jobs depend on (see :func:`held_design`), or None."""
+    kind = held_design(strategy)
+    return None if kind is None else (nominal_key if kind == "nominal" else robust_key)(study, strategy)
+
+
+def case_key(study: Study, case: Case, strategy: Strategy, dep: str | None = None) -> str:
+    """``dep``: the strategy's :func:`design_key` when already computed (a robust key reads every case)."""
+    dep = design_key(study, strategy) if dep is None else dep
     return content_hash({"autotune": __version__, "kind": "case", "case_id": case.case_id,
                          "plant": study.plant_data_for(case), "problem": _problem_rest(study),
                          "strategy": strategy.content(), "nominal": dep})
@@ -60,6 +77,12 @@ def nominal_job(problem, strategy) -> dict:
     from autotune.batch.case import nominal_design
 
     return nominal_design(problem, strategy)
+
+
+def robust_job(problem, strategy) -> dict:
+    from autotune.batch.case import robust_design
+
+    return robust_design(problem, strategy)
 
 
 # ------------------------------------------------------------------------------------------------ the run
@@ -84,7 +107,8 @@ def _check_args(jobs, backend, job_timeout_s):
 
 
 def run_jobs_into(store: Store, study: Study, backend, timeout_s, progress: Progress) -> dict:
-    """Run every job of ``study`` not yet in ``store`` (nominal tunes first); returns counts by status."""
+    """Run every job of ``study`` not yet in ``store`` (the design jobs first: nominal and robust tunes);
+    returns counts by status."""
     done = store.keys()
     counts: dict[str, int] = {}
 
@@ -93,37 +117,44 @@ def run_jobs_into(store: Store, study: Study, backend, timeout_s, progress: Prog
             counts[status] = counts.get(status, 0) + 1
             progress.update()
 
-    nominal = [s for s in study.strategies if uses_nominal(s)]
-    nom_jobs = [Job(nominal_key(study, s), nominal_job, (study.problem, s), {"strategy": s}) for s in nominal
-                if nominal_key(study, s) not in done]
+    held = {s.name: design_key(study, s) for s in study.strategies if held_design(s)}
+    design_jobs = []
+    for s in study.strategies:
+        kind = held_design(s)
+        if kind is None or held[s.name] in done:
+            continue
+        fn, problem = ((nominal_job, study.problem) if kind == "nominal" else
+                       (robust_job, study.robust_problem(s.spec.get("aggregate", "worst"))))
+        design_jobs.append(Job(held[s.name], fn, (problem, s), {"strategy": s, "kind": kind}))
 
-    def on_nominal(job, out):
+    def on_design(job, out):
         s = job.info["strategy"]
-        stored(job.key, "nominal", None, s.name, out.status,
+        stored(job.key, job.info["kind"], None, s.name, out.status,
                {"strategy": s.name, "status": out.status, "error": out.error, "wall_s": out.wall_s,
                 "design": out.value if out.status == "ok" else None})
 
-    if nom_jobs:
-        backend.run(nom_jobs, on_nominal, timeout_s)
-    designs = {s.name: store.get(nominal_key(study, s)) for s in nominal}
+    if design_jobs:
+        backend.run(design_jobs, on_design, timeout_s)
+    designs = {name: store.get(key) for name, key in held.items()}
 
     case_jobs = []
     for case in study.cases:
         problem = None
         for s in study.strategies:
-            key = case_key(study, case, s)
+            key = case_key(study, case, s, held.get(s.name))
             if key in done:
                 continue
             design = None
-            if uses_nominal(s):
+            if s.name in held:
                 d = designs[s.name]
                 if s.kind == "tune":  # a warm start: without the nominal design the case starts cold (notes say)
                     design = d["design"] if d is not None and d["status"] == "ok" else None
                 elif d is None or d["status"] != "ok":
+                    kind = held_design(s)
                     why = "was not run" if d is None else f"ended {d['status']}: {d.get('error', '')}"
                     stored(key, "case", case.case_id, s.name, "error",
-                           _row(case, s, Outcome("error", None, f"NominalDesignFailed: the nominal tune of "
-                                                               f"{s.name!r} {why}")))
+                           _row(case, s, Outcome("error", None, f"{kind.capitalize()}DesignFailed: the {kind} tune "
+                                                               f"of {s.name!r} {why}")))
                     continue
                 else:
                     design = d["design"]
@@ -141,7 +172,7 @@ def run_jobs_into(store: Store, study: Study, backend, timeout_s, progress: Prog
 
 
 def n_jobs_of(study: Study) -> int:
-    return len(study.cases) * len(study.strategies) + sum(uses_nominal(s) for s in study.strategies)
+    return len(study.cases) * len(study.strategies) + sum(held_design(s) is not None for s in study.strategies)
 
 
 def table_of(store: Store, study: Study):

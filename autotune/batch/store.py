@@ -121,7 +121,7 @@ class Store:
                 "sampling": study.sampling,
                 "seeds": {"perturbation": study.seed,
                           **{s.name: s.spec.get("seed", 0) for s in study.strategies
-                             if s.kind in ("tune", "nominal")}},
+                             if s.kind in ("tune", "nominal", "robust")}},
                 "n_cases": len(study.cases),
                 "params": list(study.params),
                 "strategies": [s.content() for s in study.strategies],

@@ -5,11 +5,20 @@ files do. The plant's perturbed parameters are ``[plant.dc_motor]``'s J, b, K, R
 ``num``/``den`` terms ``"num[i].coef"``, ``"den[i].order"`` ..., and ``delay_s`` for any plant. Half-widths are
 relative: ``J = 0.2`` samples J in [0.8 J0, 1.2 J0]. Case 0 is the unperturbed plant when ``include_nominal``;
 sampled cases are numbered from 1.
+
+Strategies (``[[strategy]]`` tables: a ``name`` and one kind, an inline table; see :mod:`autotune.batch.case`):
+``tune = { family, solver?, seed?, starts?, polish?, warm_start? }`` tunes on each case;
+``nominal = { family, ... }`` tunes once on the nominal plant and certifies that design on each case;
+``robust = { family, aggregate = "worst" | "mean" | "nominal", solver?, seed?, starts?, polish? }`` tunes once
+on all the study's cases as one plant set (:meth:`Study.robust_problem`; at most
+:data:`autotune.problem.MAX_MEMBERS` cases; ``"nominal"`` needs case 0) and certifies that design on each case;
+``relay = { rule? }`` runs the problem's ``[relay]`` experiment; ``fixed = { kp, ki, lam? }``.
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import json
 import re
@@ -25,16 +34,16 @@ from autotune.errors import ProblemFileError
 from autotune.io.plant_set_file import half_widths, nominal_value
 from autotune.io.problem_file import _fail, _integer, _number, _table, _unknown, load_problem_dict
 from autotune.models import perturbation
-from autotune.problem import FAMILIES, Problem
+from autotune.problem import AGGREGATES, FAMILIES, MAX_MEMBERS, PlantSet, Problem
 
 SCHEMA = "autotune.study/1"
 SAMPLINGS = ("latin_hypercube", "monte_carlo", "grid", "corners", "list")
-STRATEGY_KINDS = ("tune", "relay", "fixed", "nominal")
+STRATEGY_KINDS = ("tune", "relay", "fixed", "nominal", "robust")
 RELAY_RULES = ("ziegler_nichols", "tyreus_luyben", "amigo_frequency")
 #: at most this many cases in one study (checked before sampling or building anything)
 MAX_CASES = 100_000
 MAX_STRATEGIES = 64
-_TUNE_KEYS = {"family", "solver", "seed", "starts", "polish"}  # and, for kind tune, warm_start (WARM_STARTS)
+_TUNE_KEYS = {"family", "solver", "seed", "starts", "polish"}  # kind tune: warm_start too; robust: aggregate
 
 
 class StudyFileError(ProblemFileError):
@@ -57,8 +66,8 @@ def content_hash(*parts) -> str:
 @dataclass(frozen=True)
 class Strategy:
     name: str
-    kind: str  # "tune" | "relay" | "fixed" | "nominal"
-    spec: Mapping  # the inline table as given (tune/nominal: family, solver?, ...; relay: rule; fixed: kp, ki, lam?)
+    kind: str  # "tune" | "relay" | "fixed" | "nominal" | "robust"
+    spec: Mapping  # the inline table as given (tune/nominal/robust: family, solver?, ...; relay: rule; fixed: kp, ki, lam?)
 
     def content(self) -> dict:
         return {"name": self.name, "kind": self.kind, "spec": dict(self.spec)}
@@ -108,6 +117,15 @@ class Study:
             where = ", ".join(f"{k} x {m:.6g} = {case.values[k]:.6g}" for k, m in case.multipliers.items())
             raise StudyFileError(f"{self.path}: perturbation: case {case.case_id} ({where}) gives an invalid "
                                  f"plant: {exc}") from None
+
+    def robust_problem(self, aggregate: str = "worst") -> Problem:
+        """The nominal problem over the plant set of every case (in case-id order, labelled ``case <id>``; case 0,
+        when the study has it, is the set's nominal member): what a ``robust`` strategy tunes on."""
+        cases = sorted(self.cases, key=lambda c: c.case_id)
+        plants = tuple(self.problem_for(c).plant for c in cases)
+        ids = [c.case_id for c in cases]
+        ps = PlantSet(plants, tuple(f"case {i}" for i in ids), aggregate, ids.index(0) if 0 in ids else None)
+        return dataclasses.replace(self.problem, plant_set=ps)
 
 
 def _sample(kind: str, pert: dict, half: dict[str, float], seed: int) -> np.ndarray:
@@ -167,12 +185,15 @@ def _strategy(raw, i: int, problem: Problem) -> Strategy:
         _fail(f"{key}.name", f"expected a name of letters, digits, '_', '-', '.', got {name!r}")
     kinds = [k for k in STRATEGY_KINDS if k in t]
     if len(kinds) != 1:
-        _fail(key, "give exactly one of tune, relay, fixed, nominal" + (f" (found {', '.join(kinds)})" if kinds else ""))
+        _fail(key, f"give exactly one of {', '.join(STRATEGY_KINDS)}" + (f" (found {', '.join(kinds)})" if kinds else ""))
     kind = kinds[0]
     spec = dict(_table(t[kind], f"{key}.{kind}"))
     p = f"{key}.{kind}"
-    if kind in ("tune", "nominal"):
-        _unknown(spec, _TUNE_KEYS | ({"warm_start"} if kind == "tune" else set()), p)
+    if kind in ("tune", "nominal", "robust"):
+        _unknown(spec, _TUNE_KEYS | {"tune": {"warm_start"}, "robust": {"aggregate"}}.get(kind, set()), p)
+        if kind == "robust" and spec.setdefault("aggregate", "worst") not in AGGREGATES:
+            _fail(f"{p}.aggregate", f"must be one of {', '.join(AGGREGATES)} (how the cases' objectives make the "
+                                    f"one tuned), got {spec['aggregate']!r}")
         if "warm_start" in spec and spec["warm_start"] not in WARM_STARTS:
             _fail(f"{p}.warm_start", f"must be one of {', '.join(map(repr, WARM_STARTS))} (\"nominal\": each case's "
                                      f"tune starts from the strategy's optimum on the nominal plant), "
@@ -306,6 +327,15 @@ def load_study_dict(data: dict, path: Path) -> Study:
     if len(raw) > MAX_STRATEGIES:
         _fail("strategy", f"{len(raw)} strategies; the limit is {MAX_STRATEGIES}")
     strategies = [_strategy(s, i, problem) for i, s in enumerate(raw)]
+    for i, s in enumerate(strategies):
+        if s.kind != "robust":
+            continue
+        if len(cases) > MAX_MEMBERS:
+            _fail(f"strategy[{i}].robust", f"tunes over all {len(cases)} cases as one plant set; a plant set has at "
+                                           f"most {MAX_MEMBERS} members")
+        if s.spec["aggregate"] == "nominal" and not nominal:
+            _fail(f"strategy[{i}].robust.aggregate", "'nominal' needs the nominal plant among the cases "
+                                                      "(perturbation.include_nominal = true)")
     seen = set()
     for i, s in enumerate(strategies):
         if s.name in seen:
