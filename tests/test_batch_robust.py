@@ -46,7 +46,7 @@ def _study(tmp_path, seed=5, nominal="true", extra=', aggregate = "worst"', more
     return tmp_path / "s.toml"
 
 
-def test_the_study_keys_the_plant_set_and_the_errors(tmp_path):
+def test_the_study_keys_the_plant_set_and_the_errors(tmp_path, monkeypatch):
     study = load_study(_study(tmp_path))
     (rob,) = study.strategies
     assert held_design(rob) == "robust" and check_strategy(rob)["aggregate"] == "worst"
@@ -71,6 +71,11 @@ def test_the_study_keys_the_plant_set_and_the_errors(tmp_path):
         load_study(_study(tmp_path, nominal="false", extra=', aggregate = "nominal"'))
     with pytest.raises(StudyFileError, match=r"strategy\[0\]\.robust\.warm_start: unknown key"):
         load_study(_study(tmp_path, extra=', warm_start = "nominal"'))
+    monkeypatch.setattr("autotune.batch.study.MAX_MEMBERS", 2)
+    with pytest.raises(StudyFileError, match=r"strategy\[0\]\.robust: tunes over all 3 cases as one plant set; a plant "
+                                             r"set has at most 2 members"):
+        load_study(_study(tmp_path))
+    monkeypatch.undo()
     with pytest.raises(ProblemFileError, match=r"robust\.solver: 'casadi:ipopt' formulates one plant alone"):
         check_strategy(Strategy("x", "robust", {"family": "pi", "solver": "casadi:ipopt"}))
     with pytest.raises(ValueError, match="kind 'robust' needs its design"):
@@ -98,3 +103,18 @@ def test_through_the_runner_the_design_is_held_certified_and_its_worst_row_is_th
     assert d["objective"] == d["worst_objective"]  # aggregate worst
     assert (df.solver_status == f"robust ({d['solver_status']})").all()
     assert df.notes.str.contains(f"robust design over 3 cases \\(worst\\): set objective {d['objective']:.9g}").all()
+
+
+def test_the_search_time_budget_is_per_member(tmp_path, monkeypatch):
+    """Each evaluation over the set costs one per member: the default time budget per member, so that a budget
+    the set's search reaches (a wall clock, machine load) does not decide the design; the seed goes with it."""
+    from autotune.batch import case
+    from autotune.solvers import Options
+
+    study = load_study(_study(tmp_path))
+    seen = []
+    monkeypatch.setattr("autotune.tune.tune", lambda *a, **k: seen.append(k["options"]))
+    spec = check_strategy(Strategy("x", "robust", {"family": "fopi", "seed": 3}))
+    case._tune(study.robust_problem("worst"), spec)
+    case._tune(study.problem, spec)
+    assert seen[0] == Options(seed=3, max_time_s=3 * Options.max_time_s) and seen[1] is None

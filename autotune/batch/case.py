@@ -24,9 +24,9 @@ Strategy kinds (``strategy.kind`` / ``strategy.spec``, see :data:`SPEC_KEYS`):
 - ``nominal``: ``design`` from :func:`nominal_design` (tuned once on the nominal plant).
 - ``robust``: ``design`` from :func:`robust_design`: tuned once on the study's own cases as one plant set
   (``aggregate`` of the members' objectives, ``worst`` by default, see :data:`autotune.problem.AGGREGATES`;
-  every constraint on every member), then certified on each case as ``nominal`` is. Every case is a member,
-  so a design the set's certificate calls feasible is feasible on every row, and the largest row objective
-  is the set's worst member objective.
+  every constraint on every member; the search's time budget is the default one per member), then
+  certified on each case as ``nominal`` is. Every case is a member, so a design the set's certificate calls
+  feasible is feasible on every row, and the largest row objective is the set's worst member objective.
 """
 
 from __future__ import annotations
@@ -148,10 +148,16 @@ def check_strategy(strategy) -> dict:
 
 
 def _tune(problem: Problem, spec: dict, warm_start=None):
+    """tune() with the spec's settings. Over a plant set each evaluation costs one per member, so the search's
+    time budget is the default one per member (the evaluation budget is unchanged): a wall-clock budget the set
+    reaches would make the design depend on the machine's load, and the rows with it."""
+    from autotune.solvers import Options
     from autotune.tune import tune
 
+    members = 1 if problem.plant_set is None else len(problem.plant_set)
+    options = Options(seed=spec["seed"], max_time_s=Options.max_time_s * members) if members > 1 else None
     return tune(problem, spec["solver"], spec["family"], seed=spec["seed"], starts=spec["starts"],
-                polish=spec["polish"], warm_start=warm_start)
+                polish=spec["polish"], warm_start=warm_start, options=options)
 
 
 def nominal_design(problem: Problem, strategy) -> dict:
