@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 
 
 from autotune.analysis.margins import Margins, margins
-from autotune.analysis.metrics import ise_parseval, metric_step_s, response_metrics, search_peak_abs
+from autotune.analysis.metrics import ise_parseval, metric_step_s, response_metrics
+from autotune.analysis.search_peak import search_peak_u
 from autotune.analysis.simulate import simulate
 from autotune.analysis.stability import closed_loop_stability
 from autotune.analysis.threads import blas_single_threaded
@@ -88,6 +89,8 @@ def metric_value(name: str, problem: Problem, c: FOPID, m: Margins, cache: dict,
     if name in ("ise_setpoint", "ise_load"):
         return ise_parseval(g, c, name.split("_")[1], fast=fidelity == "search")
     which = "load" if name.endswith("_load") else "setpoint"
+    if fidelity == "search" and name == "u_peak_" + which:  # over a window proved to hold the peak
+        return search_peak_u(g, c, which, problem.horizon_s, _SEARCH_DT_S)
     if fidelity != "search" and name == "u_peak_" + which:  # the certified sup of |u|, without a dense grid
         from autotune.analysis.refpeak import certified_peak
 
@@ -98,7 +101,7 @@ def metric_value(name: str, problem: Problem, c: FOPID, m: Margins, cache: dict,
         if fidelity == "search":
             resp = simulate(g, c, which, problem.horizon_s, metric_step_s(g, c, problem.horizon_s, _SEARCH_DT_S),
                             "stepping")  # the step refined where the loop's fastest mode needs it
-            cache[which], cache["resp_" + which] = response_metrics(resp), resp
+            cache[which] = response_metrics(resp)
         else:  # the reference method (inverse Laplace), only for the signals the metrics need
             from autotune.analysis.timeresp import reference_response
 
@@ -112,9 +115,6 @@ def metric_value(name: str, problem: Problem, c: FOPID, m: Margins, cache: dict,
                                 metric_step_s(g, c, problem.horizon_s, _CERTIFY_DT_S / 10), "stepping")
             cache[which] = response_metrics(resp)
     rm = cache[which]
-    if fidelity == "search" and name == "u_peak_" + which:
-        # peak |u| erring high (the first steps refined, an error allowance): a <= limit is never optimistic
-        return search_peak_abs(g, c, cache["resp_" + which])
     if name in ("overshoot_pct", "rise_time_s", "settling_time_s"):
         return getattr(rm, name)
     return getattr(rm, name.rsplit("_", 1)[0])

@@ -409,6 +409,14 @@ def _unit_point(problem: Problem, plain: PlainProblem, c: FOPID) -> np.ndarray:
     return np.clip(np.array(out, dtype=float), 0.0, 1.0)
 
 
+def default_options(problem: Problem, seed: int = 0) -> Options:
+    """The solver options of a tune that gives none: over a plant set each evaluation costs one per member, so
+    the wall-clock budget is the default once per member (a budget the set's search reaches would make the design
+    depend on the machine's load); the evaluation budget is the same."""
+    members = 1 if problem.plant_set is None else len(problem.plant_set)
+    return Options(seed=seed, max_time_s=Options.max_time_s * members)
+
+
 @blas_single_threaded
 def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None = None, seed: int = 0,
          starts: int = 1, options: Options | None = None, polish: str | None = None,
@@ -446,7 +454,7 @@ def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None =
     physical = plain.extras["physical"]
     if not s.available():
         raise ValueError(f"solver {solver!r} is not installed (pip install {s.library})")
-    opts = options or Options(seed=seed)
+    opts = options or default_options(problem, seed)
     warm_u = None if warm_start is None or plain.n == 0 else warm_unit_point(problem, plain.names, warm_start)
     notes: list[str] = []
     best = None

@@ -105,16 +105,13 @@ def test_through_the_runner_the_design_is_held_certified_and_its_worst_row_is_th
     assert df.notes.str.contains(f"robust design over 3 cases \\(worst\\): set objective {d['objective']:.9g}").all()
 
 
-def test_the_search_time_budget_is_per_member(tmp_path, monkeypatch):
-    """Each evaluation over the set costs one per member: the default time budget per member, so that a budget
-    the set's search reaches (a wall clock, machine load) does not decide the design; the seed goes with it."""
-    from autotune.batch import case
+def test_the_search_time_budget_is_per_member(tmp_path):
+    """Each evaluation over the set costs one per member: tune()'s default time budget is one per member, so that
+    a budget the set's search reaches (a wall clock, machine load) does not decide the design; the seed goes with
+    it; a single plant keeps the default."""
     from autotune.solvers import Options
+    from autotune.tune import default_options
 
     study = load_study(_study(tmp_path))
-    seen = []
-    monkeypatch.setattr("autotune.tune.tune", lambda *a, **k: seen.append(k["options"]))
-    spec = check_strategy(Strategy("x", "robust", {"family": "fopi", "seed": 3}))
-    case._tune(study.robust_problem("worst"), spec)
-    case._tune(study.problem, spec)
-    assert seen[0] == Options(seed=3, max_time_s=3 * Options.max_time_s) and seen[1] is None
+    assert default_options(study.robust_problem("worst"), 3) == Options(seed=3, max_time_s=3 * Options.max_time_s)
+    assert default_options(study.problem, 3) == Options(seed=3)

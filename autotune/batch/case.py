@@ -148,16 +148,12 @@ def check_strategy(strategy) -> dict:
 
 
 def _tune(problem: Problem, spec: dict, warm_start=None):
-    """tune() with the spec's settings. Over a plant set each evaluation costs one per member, so the search's
-    time budget is the default one per member (the evaluation budget is unchanged): a wall-clock budget the set
-    reaches would make the design depend on the machine's load, and the rows with it."""
-    from autotune.solvers import Options
+    """tune() with the spec's settings (over a plant set, tune() gives the search the default wall-clock budget
+    once per member)."""
     from autotune.tune import tune
 
-    members = 1 if problem.plant_set is None else len(problem.plant_set)
-    options = Options(seed=spec["seed"], max_time_s=Options.max_time_s * members) if members > 1 else None
     return tune(problem, spec["solver"], spec["family"], seed=spec["seed"], starts=spec["starts"],
-                polish=spec["polish"], warm_start=warm_start, options=options)
+                polish=spec["polish"], warm_start=warm_start)
 
 
 def nominal_design(problem: Problem, strategy) -> dict:
