@@ -197,7 +197,9 @@ def test_unstable_loop_overflow_is_cut_and_said():
     g = FractionalTF.parse("exp(-1 s)/(s+1)")
     r = simulate(g, pi(10.0, 5.0), "setpoint", 800.0, 2e-3)
     assert r.t_s[-1] < 800.0 and np.all(np.isfinite(r.y)) and np.max(np.abs(r.y)) > 1e290
-    assert np.all(r.y[r.t_s <= 1.0] == pytest.approx(0.0, abs=1e-15))   # nothing before the dead time
+    # nothing before the dead time but the FFT products' rounding: ~eps log2(N) of the weighted solution (which
+    # ends at ~4 of the inputs with sigma within 2/T of the loop's rate), 2.8e-15 here on 4e5 samples
+    assert np.all(r.y[r.t_s <= 1.0] == pytest.approx(0.0, abs=1e-14))
     assert any("truncated" in note for note in r.notes), r.notes
 
 
