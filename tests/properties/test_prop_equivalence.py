@@ -167,6 +167,8 @@ def test_integer_margins_equal_python_control(case):
                   kp=8.0, ki=5.0, lam=0.8))  # long profile: 1.62 at h = 5e-3 -> 2.5e-3 against 1.8
 @example(LoopCase("rational", num=((0.31622776601683794, 0.0),), den=((1.0, 1.0), (3.0, 0.0)), delay_s=0.0,
                   kp=9.0, ki=3.0, lam=0.8))  # 2.08, 1.60, 1.64: rising towards 1.8
+@example(LoopCase("fo_commensurate", num=((1.0, 0.0),), den=((0.0625, 1.25), (2.0, 0.5), (1.0, 0.0)), delay_s=0.0,
+                  kp=1.0, ki=1.0, lam=1.0))  # long profile: 1.43, 1.59 at h = 1.25e-3, then 1.75, 1.82 against 2
 def test_stepping_converges_to_the_reference_at_its_stated_order(case):
     """The order observed at the finest halving (h = 2.5e-3 -> 1.25e-3) is at least the stated one - 0.15,
     or, within 0.3 of it, still rising towards it.
@@ -175,7 +177,10 @@ def test_stepping_converges_to_the_reference_at_its_stated_order(case):
     the local order dips below p before it rises to it, slowly when q - p is small (1/(s+1) under
     8 + 5/s^0.8: 1.74, 1.62, 1.66, 1.69 over h = 1e-2 .. 6.25e-4 against p = 1.8; 0.316/(s+3) under
     9 + 3/s^0.8: 2.08, 1.60, 1.64, 1.67, 1.70, 1.71 down to h = 1.6e-4; beta = 1.2, p = 2, q = 2.2:
-    1.80, 1.85, 1.88). A wrong order (a flat 1.5 against 1.8) neither reaches p - 0.15 nor rises."""
+    1.80, 1.85, 1.88). Where the order is still rising at h = 1.25e-3 but not yet within 0.3, up to two more
+    halvings are taken (long profile: 1/(0.0625 s^1.25 + 2 s^0.5 + 1) under 1 + 1/s, a term 32 times the
+    leading one: 2.29, 1.43, 1.59, then 1.75, 1.82 against 2). A wrong order (a flat 1.5 against 1.8) neither
+    reaches p - 0.15 nor rises."""
     tally()
     L = case.loop
     try:
@@ -193,12 +198,15 @@ def test_stepping_converges_to_the_reference_at_its_stated_order(case):
         tally_filtered()
         return
     g, c = case.plant, FOPID(case.kp, case.ki, case.lam)
+
+    def errors(ks):
+        """max |y_stepping - y_reference| at h / k for each k (the reference on the finest grid)."""
+        r = reference_response(g, c, "setpoint", 10.0, h / ks[-1], signals=("y",))
+        return [float(np.max(np.abs(simulate(g, c, "setpoint", 10.0, h / k, "stepping").y - r.y[:: ks[-1] // k])))
+                for k in ks]
+
     try:
-        r = reference_response(g, c, "setpoint", 10.0, h / 8, signals=("y",))
-        errs = []
-        for k in (1, 2, 4, 8):
-            s = simulate(g, c, "setpoint", 10.0, h / k, "stepping")
-            errs.append(float(np.max(np.abs(s.y - r.y[:: 8 // k]))))
+        errs = errors((1, 2, 4, 8))
     except ModelError:  # the step is refused as too coarse for the loop's fastest mode (documented)
         tally_filtered()
         return
@@ -210,7 +218,10 @@ def test_stepping_converges_to_the_reference_at_its_stated_order(case):
         tally_filtered()
         return
     stated = stated_order(g, c)  # min(2, 1 + lam, 1 + beta, lam + beta, 2 beta, [2 lam]) over the non-integer ones
-    orders = [math.log2(errs[i] / errs[i + 1]) for i in range(3)]
+    orders = [math.log2(errs[i] / errs[i + 1]) for i in range(len(errs) - 1)]
+    if orders[-1] < stated - 0.3 and orders[-1] > orders[-2] + 0.02:  # rising, not yet near: two more halvings
+        errs = errors((1, 2, 4, 8, 16, 32))
+        orders = [math.log2(errs[i] / errs[i + 1]) for i in range(len(errs) - 1)]
     order = orders[-1]
     rising = order >= stated - 0.3 and order > orders[-2] + 0.02
     assert order >= stated - 0.15 or rising, (case, errs, orders, stated)
