@@ -1,5 +1,7 @@
 """pytest plugin (``-p tests.properties.plugin``): collect each property's outcome, wall time and
-tally into the JSON file named by ``PROPERTIES_JSON`` (the xdist controller writes it)."""
+tally into the JSON file named by ``PROPERTIES_JSON`` (the xdist controller writes it), and append each
+finished property's row to the JSON-lines file named by ``PROPERTIES_JSONL`` as it finishes (flushed and
+synced: an interrupted run keeps every property it finished; ``tests.properties.report`` resumes from it)."""
 
 from __future__ import annotations
 
@@ -7,6 +9,11 @@ import json
 import os
 
 _ROWS: dict[str, dict] = {}
+_WORKER = [False]  # an xdist worker: the controller (which sees every report) writes the rows
+
+
+def pytest_configure(config):
+    _WORKER[0] = hasattr(config, "workerinput")
 
 
 def pytest_runtest_logreport(report):
@@ -23,6 +30,12 @@ def pytest_runtest_logreport(report):
         row["longrepr"] = str(report.longrepr)[-3000:]
     elif report.skipped and row["outcome"] == "passed":
         row["outcome"] = "skipped"
+    log = os.environ.get("PROPERTIES_JSONL")
+    if log and report.when == "teardown" and not _WORKER[0]:  # the row is complete: keep it now, not only at the session's end
+        with open(log, "a") as f:
+            f.write(json.dumps(dict(row, key=os.environ.get("PROPERTIES_KEY", ""))) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
 
 
 def pytest_sessionfinish(session):

@@ -1,6 +1,11 @@
 """Run the property tests and write ``results/benchmarks/properties.md`` from that run.
 
-    python -m tests.properties.report [--profile ci|long] [--workers 2] [--out PATH]
+    python -m tests.properties.report [--profile ci|long] [--workers 2] [--out PATH] [--fresh]
+
+Each property's row is kept as it finishes (``results/benchmarks/properties_<profile>.jsonl``, keyed by the
+profile and the git trees of autotune/ and tests/): run the same command again after an interruption and
+the properties already finished on the same code are not run again (``--fresh`` runs them all); the table
+is written from every row of that code.
 
 The table has one row per property: profile, examples run (bodies entered, shrinking replays
 included), filtered (examples the reference could not judge), excluded (examples of a known open
@@ -23,26 +28,63 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def run(profile: str, workers: int) -> tuple[list[dict], float, int]:
+def code_key(profile: str) -> str:
+    """The profile and the git trees of autotune/ and tests/ (a working tree with changes there: no key)."""
+    def git(*a):
+        return subprocess.run(["git", *a], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    if git("status", "--porcelain", "--", "autotune", "tests"):
+        return ""
+    return f"{profile}:{git('rev-parse', 'HEAD:autotune')}:{git('rev-parse', 'HEAD:tests')}"
+
+
+def finished_rows(log: Path, key: str) -> list[dict]:
+    """Rows of properties finished on the same code (the last row of each, failures left out: they run again),
+    from the JSON-lines log."""
+    if not key or not log.exists():
+        return []
+    rows = {}
+    for line in log.read_text().splitlines():
+        try:
+            r = json.loads(line)
+        except json.JSONDecodeError:  # a line cut by the interruption
+            continue
+        if r.get("key") == key:
+            rows[r["nodeid"]] = r
+    return [r for r in rows.values() if r.get("outcome") != "failed"]  # a failure is run again
+
+
+def run(profile: str, workers: int, log: Path, fresh: bool = False) -> tuple[list[dict], float, int, int]:
+    key = code_key(profile)
+    done = [] if fresh else finished_rows(log, key)
     with tempfile.TemporaryDirectory() as tmp:
         js = Path(tmp) / "rows.json"
-        env = dict(os.environ, HYPOTHESIS_PROFILE=profile, PROPERTIES_JSON=str(js), MPLBACKEND="Agg")
+        env = dict(os.environ, HYPOTHESIS_PROFILE=profile, PROPERTIES_JSON=str(js), MPLBACKEND="Agg",
+                   PROPERTIES_JSONL=str(log) if key else "", PROPERTIES_KEY=key)
         cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "tests.properties.plugin",
                "tests/properties"] + (["-n", str(workers)] if workers > 1 else [])
+        cmd += [arg for r in done for arg in ("--deselect", r["nodeid"])]
+        if done:
+            print(f"resuming: {len(done)} properties already finished on this code (--fresh runs them again)",
+                  flush=True)
         t0 = time.perf_counter()
         code = subprocess.call(cmd, cwd=ROOT, env=env)
         wall = time.perf_counter() - t0
         rows = json.loads(js.read_text()) if js.exists() else []
-    return rows, wall, code
+    if code == 5 and done:  # every property was already finished: nothing collected is no failure
+        code = 0
+    seen = {r["nodeid"] for r in rows}
+    return sorted(rows + [r for r in done if r["nodeid"] not in seen], key=lambda r: r["nodeid"]), wall, code, len(done)
 
 
-def table(rows: list[dict], profile: str, wall: float, code: int, workers: int) -> str:
+def table(rows: list[dict], profile: str, wall: float, code: int, workers: int, resumed: int = 0) -> str:
     now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     lines = [
         "# Property tests and fuzzing (tests/properties)",
         "",
         f"Run {now} · profile `{profile}` · `pytest -n {workers}` · Python {platform.python_version()} · "
-        f"{platform.machine()} · total wall {wall:.0f} s · pytest exit {code}. Produced by "
+        f"{platform.machine()} · wall {wall:.0f} s"
+        + (f" (this run; {resumed} properties finished by earlier runs on the same code, their rows kept)" if resumed else "")
+        + f" · pytest exit {code}. Produced by "
         "`python -m tests.properties.report` from that run.",
         "",
         "| property | profile | examples run | filtered | excluded (known class) | failures | outcome | wall (s) |",
@@ -80,9 +122,12 @@ def main(argv=None) -> int:
     ap.add_argument("--profile", default=os.environ.get("HYPOTHESIS_PROFILE", "ci"), choices=("ci", "long", "dev"))
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default=str(ROOT / "results" / "benchmarks" / "properties.md"))
+    ap.add_argument("--fresh", action="store_true", help="run every property, even those finished on this code")
     a = ap.parse_args(argv)
-    rows, wall, code = run(a.profile, a.workers)
-    text = table(rows, a.profile, wall, code, a.workers)
+    log = ROOT / "results" / "benchmarks" / f"properties_{a.profile}.jsonl"
+    log.parent.mkdir(parents=True, exist_ok=True)
+    rows, wall, code, resumed = run(a.profile, a.workers, log, a.fresh)
+    text = table(rows, a.profile, wall, code, a.workers, resumed)
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     Path(a.out).write_text(text)
     print(text)
