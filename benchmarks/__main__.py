@@ -124,7 +124,7 @@ def main() -> int:
     print(bb.main([]))  # writes results/benchmarks/batch.md (32 cases x 3 strategies, 1 and 2 workers)
     from benchmarks import amigo as ba
 
-    ba.main([])  # writes results/benchmarks/amigo.md (134 plants x {pi, fopi}, default + multistart reference)
+    ba.main([])  # the sample: results/benchmarks/amigo.md (the whole batch is `python -m benchmarks.amigo --all`, resumable)
     return 0
 
 
