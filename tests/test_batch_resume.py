@@ -33,8 +33,8 @@ include_nominal = true
 J = 0.2
 R = 0.2
 [[strategy]]
-name = "seed_fopi"
-fixed = {{ kp = 2.5732, ki = 1.45204, lam = 1.2 }}
+name = "pi_tuned"  # a tune per case (~0.3 s): certificates alone finish the study before an interrupt lands
+tune = {{ family = "pi" }}
 [[strategy]]
 name = "pi_nominal"
 nominal = {{ family = "pi" }}

@@ -6,24 +6,24 @@ import math
 import numpy as np
 import pytest
 
-from autotune.analysis.stepping import _decay_rate, _growth_rate
+from autotune.analysis.unstable_weighting import decay_rate, growth_rate
 from autotune.models import FractionalTF
 
 
 def test_decay_rate_is_measured_above_the_rounding_floor():
     t = np.arange(0, 400001) * 2e-3
     x = np.maximum(np.exp(-0.45 * t), 1e-16 * (1.0 + 0.5 * np.sin(t)))   # decays into an ~eps floor by t = 82 s
-    assert _decay_rate(x, t, 2e-3) == pytest.approx(0.45, rel=1e-3)
+    assert decay_rate(x, t, 2e-3) == pytest.approx(0.45, rel=1e-3)
     y = np.exp(-0.001 * t)                                              # never reaches the floor: second half
-    assert _decay_rate(y, t, 2e-3) == pytest.approx(0.001, rel=1e-9)
-    assert _decay_rate(np.exp(0.3 * t[:1000]), t[:1000], 2e-3) == 0.0   # growing to the end: nothing to remove
+    assert decay_rate(y, t, 2e-3) == pytest.approx(0.001, rel=1e-9)
+    assert decay_rate(np.exp(0.3 * t[:1000]), t[:1000], 2e-3) == 0.0   # growing to the end: nothing to remove
 
 
 def test_growth_rate_of_kernels():
     t = np.arange(0, 1001) * 1e-2
-    assert _growth_rate(np.exp(0.7 * t), t, 1e-2) == pytest.approx(0.7, rel=1e-12)
-    assert _growth_rate(np.exp(-t), t, 1e-2) == 0.0
-    assert _growth_rate(np.where(t < 6.0, 0.0, 1.0), t, 1e-2) == 0.0      # a dead time past half the grid
+    assert growth_rate(np.exp(0.7 * t), t, 1e-2) == pytest.approx(0.7, rel=1e-12)
+    assert growth_rate(np.exp(-t), t, 1e-2) == 0.0
+    assert growth_rate(np.where(t < 6.0, 0.0, 1.0), t, 1e-2) == 0.0      # a dead time past half the grid
 
 
 def test_overflowing_delay_loop_agrees_with_a_shorter_run():
