@@ -102,8 +102,10 @@ CASES = [
     raises_case("longprof-parse-sum-of-long-powers", _parse("+".join(["(1+s+s^2+s^3+s^4+s^5)^166"] * 60)),
                 __import__("autotune.errors", fromlist=["ParseError"]).ParseError,
                 r"needs at least \d+ term products to multiply out; the limit is 1000000", timeout_s=5.0),
-    value_case("longprof-parse-refused-within-a-second", _timed_parse_refusal,
-               lambda r: r[0] < 1.0 and "term products" in r[1], timeout_s=10.0),
+    # refused by the term-product budget in ~0.65 s of CPU (1.1 s with the other core busy: CPU time inflates
+    # under contention too); the parser before the budget ran past 5 s
+    value_case("longprof-parse-refused-quickly", _timed_parse_refusal,
+               lambda r: r[0] < 2.5 and "term products" in r[1], timeout_s=10.0),
     value_case("longprof-parse-single-long-power", _parse("(1+s+s^2+s^3+s^4+s^5)^166"),
                lambda g: len(g.num.terms) == 831 and g.num.degree == 830),
 ]

@@ -221,6 +221,8 @@ def test_stepping_converges_to_the_reference_at_its_stated_order(case):
     orders = [math.log2(errs[i] / errs[i + 1]) for i in range(len(errs) - 1)]
     if orders[-1] < stated - 0.3 and orders[-1] > orders[-2] + 0.02:  # rising, not yet near: two more halvings
         errs = errors((1, 2, 4, 8, 16, 32))
+        while errs[-1] < 1e-8:  # the new halvings reached the reference's accuracy: the orders above it
+            errs.pop()
         orders = [math.log2(errs[i] / errs[i + 1]) for i in range(len(errs) - 1)]
     order = orders[-1]
     rising = order >= stated - 0.3 and order > orders[-2] + 0.02
