@@ -9,7 +9,6 @@ import signal
 import sqlite3
 import threading
 import time
-from pathlib import Path
 
 import dask
 import pandas as pd
@@ -17,10 +16,10 @@ import pytest
 
 from autotune.batch import Job, run_jobs, run_study
 from tests.test_batch_runner import exit_job, gil_hog_job, raising_job, runs_of
+from tests.study_files import short_seed_problem
 
 distributed = pytest.importorskip("distributed")
 
-ROOT = Path(__file__).resolve().parents[1]
 N_CASES = 5
 STUDY = f"""schema = "autotune.study/1"
 name = "dask"
@@ -53,8 +52,7 @@ def busy_job(n):
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
     d = tmp_path_factory.mktemp("dask")
-    (d / "p.toml").write_text((ROOT / "problems" / "dc_motor_table1.toml").read_text()
-                              + "\n[evaluation]\nhorizon_s = 2.0\n")
+    (d / "p.toml").write_text(short_seed_problem())
     (d / "s.toml").write_text(STUDY)
     return d
 

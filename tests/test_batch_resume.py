@@ -18,6 +18,7 @@ import psutil
 import pytest
 
 from autotune.batch import run_study
+from tests.study_files import short_seed_problem
 
 ROOT = Path(__file__).resolve().parents[1]
 N_CASES = 14  # + the nominal case: 30 jobs, so 5 kills never reach the end even on a fast machine
@@ -52,7 +53,7 @@ except BatchInterrupted:
 @pytest.fixture(scope="module")
 def study_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("resume")
-    problem = (ROOT / "problems" / "dc_motor_table1.toml").read_text() + "\n[evaluation]\nhorizon_s = 2.0\n"
+    problem = short_seed_problem()
     (d / "p.toml").write_text(problem)
     (d / "s.toml").write_text(STUDY)
     return d

@@ -9,7 +9,6 @@ Each failed before the kind existed (study: "give exactly one of tune, relay, fi
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import pytest
 
@@ -19,8 +18,8 @@ from autotune.batch.jobs import case_key, n_jobs_of, robust_key
 from autotune.batch.store import Store
 from autotune.batch.study import Strategy, StudyFileError
 from autotune.errors import ProblemFileError
+from tests.study_files import short_seed_problem
 
-ROOT = Path(__file__).resolve().parents[1]
 STUDY = """schema = "autotune.study/1"
 name = "robust"
 problem = "p.toml"
@@ -39,7 +38,7 @@ robust = {{ family = "fopi"{extra} }}
 
 
 def _study(tmp_path, seed=5, nominal="true", extra=', aggregate = "worst"', more=""):
-    problem = (ROOT / "problems" / "dc_motor_table1.toml").read_text() + "\n[evaluation]\nhorizon_s = 2.0\n"
+    problem = short_seed_problem()
     tmp_path.mkdir(exist_ok=True)
     (tmp_path / "p.toml").write_text(problem)
     (tmp_path / "s.toml").write_text(STUDY.format(seed=seed, nominal=nominal, extra=extra) + more)

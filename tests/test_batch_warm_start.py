@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
 
 import pytest
 
@@ -23,8 +22,8 @@ from autotune.errors import ProblemFileError
 from autotune.io.problem_file import load_problem_dict
 
 from tests.bad_input_cases.tuning import _problem
+from tests.study_files import short_seed_problem
 
-ROOT = Path(__file__).resolve().parents[1]
 STUDY = """schema = "autotune.study/1"
 name = "warm"
 problem = "p.toml"
@@ -51,7 +50,7 @@ def _pi(expr):
 
 
 def _study(tmp_path, cases=3, warm='"nominal"'):
-    problem = (ROOT / "problems" / "dc_motor_table1.toml").read_text() + "\n[evaluation]\nhorizon_s = 2.0\n"
+    problem = short_seed_problem()
     (tmp_path / "p.toml").write_text(problem)
     (tmp_path / "s.toml").write_text(STUDY.format(cases=cases, warm=warm))
     return tmp_path / "s.toml"
