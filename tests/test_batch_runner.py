@@ -258,3 +258,25 @@ def test_one_coordinator_per_run_directory(tmp_path):
     s1.close()
     s2.lock()  # released with the first
     s2.close()
+
+
+def test_killing_the_pool_with_jobs_just_submitted_leaves_no_thread_traceback(tmp_path, monkeypatch):
+    """Ctrl-C lands while the coordinator has just submitted a job: loky's shutdown(kill_workers=True) dropped its
+    pending items while their ids still waited in its id queue, and its manager thread died on a KeyError
+    (a traceback on stderr, leaked semaphores). Reproduced 12-19 times in 20 rounds before the fix."""
+    from autotune.batch.runner import LokyBackend
+
+    errors = []
+    monkeypatch.setattr(threading, "excepthook", lambda a: errors.append(repr(a.exc_value)))
+    b = LokyBackend(1, tmp_path / "markers")
+    try:
+        for _ in range(10):
+            ex = b._executor()
+            ex.submit(time.sleep, 0).result()  # the worker is up and the manager thread idle
+            for _ in range(3):
+                ex.submit(time.sleep, 5)
+            b.kill()
+        time.sleep(0.5)
+    finally:
+        b.close()
+    assert errors == []

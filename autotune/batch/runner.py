@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import faulthandler
 import os
+import queue
 import signal
 import sys
 import threading
@@ -242,6 +243,16 @@ class LokyBackend:
 
     def kill(self):
         if self.executor is not None:
+            # loky's shutdown(kill_workers=True) drops its pending work items while their ids may still wait in
+            # its internal id queue; its manager thread then looks one up and dies on a KeyError with a traceback
+            # on stderr (seen on Ctrl-C with 2 jobs per worker in flight). Nothing is submitted after a kill, so
+            # empty that queue first: every id left is a future shutdown fails anyway.
+            ids = getattr(self.executor, "_work_ids", None)
+            while ids is not None:
+                try:
+                    ids.get_nowait()
+                except queue.Empty:
+                    break
             try:
                 self.executor.shutdown(wait=False, kill_workers=True)
             except Exception:  # noqa: BLE001 - a broken executor may fail to shut down; its workers are gone
