@@ -34,7 +34,8 @@ import numpy as np
 from scipy import ndimage
 
 from autotune.analysis.frequency import analysis_band
-from autotune.analysis.sbl import BoundaryCurve, _clip, boundary_curves, complex_root_boundary
+from autotune.analysis.sbl import BoundaryCurve, boundary_curves, complex_root_boundary
+from autotune.analysis.sbl_raster import clip_segments
 from autotune.analysis.stability import closed_loop_stability
 from autotune.analysis.threads import blas_single_threaded
 from autotune.errors import AnalysisError, ModelError
@@ -88,12 +89,12 @@ def _symlog(lo: float, hi: float):
 
 def _draw(barrier: np.ndarray, u: np.ndarray, v: np.ndarray, budget: list) -> None:
     """Mark the pixels of a polyline (pixel coordinates), each segment clipped to the raster first
-    (Liang-Barsky, :func:`autotune.analysis.sbl._clip`) and sampled at half-pixel steps, vectorised."""
+    (Liang-Barsky, :func:`autotune.analysis.sbl_raster.clip_segments`) and sampled at half-pixel steps, vectorised."""
     n_rows, n_cols = barrier.shape
     ok = np.isfinite(u) & np.isfinite(v)
     seg = ok[:-1] & ok[1:]
     u0, v0 = np.where(ok, u, 0.0), np.where(ok, v, 0.0)
-    t0, t1 = _clip(u0, v0, n_rows, n_cols)
+    t0, t1 = clip_segments(u0, v0, n_rows, n_cols)
     seg &= t1 >= t0
     ua, va = u0[:-1][seg], v0[:-1][seg]
     du, dv = np.diff(u0)[seg], np.diff(v0)[seg]

@@ -25,6 +25,7 @@ from hypothesis import strategies as st
 from autotune.analysis.margins import margins, stable_gain_ranges
 from autotune.analysis.stability import closed_loop_stability
 from autotune.models import FractionalTF
+from tests.strategies import loop_cases
 from tests.bad_input_cases.axis_poles import (
     axis_note,
     axis_root_at,
@@ -186,7 +187,7 @@ def test_fo_axis_pole_phase_crossovers_against_grid_and_matignon(case):
 def test_two_sided_deflation_leaves_no_residue_term():
     """``(s^4.5 + s^3.5 + s^2.5 + s^1.5) / (s^2 + w0^2)`` at a w0 two ulps off 1 is ``s^2.5 + s^1.5`` exactly
     (the forward recurrence gave ``- 8.9e-16 s^0.5`` besides); a genuine low-order term stays."""
-    from autotune.analysis.margins import divide_axis_factor
+    from autotune.analysis.axis_factors import divide_axis_factor
     from autotune.models.quasipolynomial import QuasiPolynomial
 
     w0 = 1.0000000000000004
@@ -198,3 +199,30 @@ def test_two_sided_deflation_leaves_no_residue_term():
     p = divide_axis_factor(q, 2.0000000000000004)
     got = {t.order: t.coef for t in p.terms}
     assert set(got) == {2.5, 0.5} and abs(got[2.5] - 1) <= 1e-15 and abs(got[0.5] - 3) <= 4e-15, p
+
+
+@settings(max_examples=60, deadline=None)
+@given(case=loop_cases(kinds=("rational", "rational_delay", "fo_commensurate", "unstable")),
+       w0=st.floats(min_value=0.05, max_value=20.0, allow_nan=False))
+def test_a_factor_cancelling_on_the_axis_leaves_the_reduced_loops_crossovers(case, w0):
+    """L0 (s^2 + w0^2) / (s^2 + w0^2): L has neither a pole nor a zero at w0, so its crossovers and phase margins
+    are L0's (the long profile found a gain crossover reported at the cancellation point, |L| = 2.03 there, on
+    (s^2 + 1)/(s^2 + 1) under 1 + 1/s); the factor is a closed-loop mode on the axis for every gain (Ms = inf,
+    not stable, no gain margin)."""
+    from autotune.errors import AutotuneError
+    from autotune.models import QuasiPolynomial
+
+    L0 = case.loop
+    f = QuasiPolynomial.from_terms([(1.0, 2.0), (w0 * w0, 0.0)])
+    L = FractionalTF(L0.num * f, L0.den * f, L0.hidden_origin_order)
+    try:
+        m0, m = margins(L0), margins(L)
+    except AutotuneError:
+        return  # refused with a typed error (the property suites count these)
+    assert any("cancel on the imaginary axis" in n for n in m.notes), m.notes
+    for a, b in ((m.gain_crossovers_rad_s, m0.gain_crossovers_rad_s), (m.pm_deg_all, m0.pm_deg_all),
+                 (m.phase_crossovers_rad_s, m0.phase_crossovers_rad_s)):
+        # (1e-7: orders such as 1/3 + 2 - 2 come back off by an ulp after the division; 1.6e-9 seen on PM)
+        assert len(a) == len(b) and np.allclose(a, b, rtol=1e-7, atol=1e-12), (case, w0, a, b)
+    assert m.ms == math.inf and not closed_loop_stability(L).stable
+    assert not m.gm_abs == m.gm_abs or m.gm_abs == math.inf, m.gm_abs  # no finite gain margin to instability

@@ -190,17 +190,17 @@ def test_curve_samples_and_drawing_and_cells_are_capped(monkeypatch):
 
 def test_raster_steps_count_what_rasterize_draws():
     """The pre-drawing count equals the pixels the drawing loop visits (so the cap bounds the real work)."""
-    from autotune.analysis import sbl
+    from autotune.analysis import sbl_raster
 
     rng = np.random.default_rng(7)
     for n in (10, 77, 300):
         u, v = rng.uniform(-0.5 * n, 1.5 * n, 50), rng.uniform(-0.5 * n, 1.5 * n, 50)
-        t0, t1 = sbl._clip(u, v, n, n)
+        t0, t1 = sbl_raster.clip_segments(u, v, n, n)
         visited = 0
         for j in np.nonzero(t1 >= t0)[0]:
             length = max(abs(u[j + 1] - u[j]), abs(v[j + 1] - v[j])) * (t1[j] - t0[j])
             visited += int(math.ceil(length * 2)) + 2
-        assert sbl._raster_steps(u, v, n) == visited > 0
+        assert sbl_raster.raster_steps(u, v, n) == visited > 0
 
 
 @pytest.mark.parametrize("name", sorted(PLANTS))

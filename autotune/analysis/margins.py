@@ -36,7 +36,9 @@ from autotune.analysis.frequency import cell_note, needs_cells
 from autotune.analysis.local_taylor import cell_coefs, cell_phase_crossovers, gain_crossings_log
 from autotune.analysis.delay_margins import MAX_DELAY_GRID, _off_axis_singularities, phase_crossovers_delayed
 from autotune.analysis.gain_ranges import format_ranges, gain_ranges, stable_or_undecided
-from autotune.analysis.stability import AXIS_TOL, axis_roots, format_w, relative_abs_at_log
+from autotune.analysis.axis_factors import cancel_common_axis_factors, deflate_axis_roots
+from autotune.analysis.notes import format_w
+from autotune.analysis.stability import AXIS_TOL, axis_roots, relative_abs_at_log
 from autotune.analysis.threads import blas_single_threaded
 from autotune.errors import AnalysisError, ModelError
 from autotune.models.fractional_tf import FractionalTF
@@ -163,87 +165,6 @@ def axis_singularities(n0: QuasiPolynomial, d0: QuasiPolynomial, notes: list[str
             notes.append(f"open-loop zero(s) on the imaginary axis at w = {format_w(zeros)} rad/s: "
                          "L passes through 0 there (no finite gain puts a closed-loop pole there); not phase crossovers")
     return poles, zeros
-
-
-def _two_sided_quotient(a: list[float], c: float) -> tuple[list[float], float]:
-    """``(b, rem)``: ``a(u) = (u + c) b(u) + rem`` (coefficients highest power first), each coefficient
-    of b from the forward or the backward recurrence, whichever has the smaller rounding-error bound.
-
-    The forward recurrence ``b_i = a_i - c b_{i-1}`` cancels where the exact quotient has a zero
-    coefficient, leaving ``~eps`` for the 0 (with an inexact root w0, ``1 - w0^2 = -8.9e-16``): as the
-    lowest-order term, that residue dominates ``Im(M conj P)`` as ``w -> 0`` and makes a false
-    phase crossover at ``w ~ 1e-15``. The backward recurrence ``q_j = (alpha_j - q_{j-1}) / c``
-    (lowest power first) gives such low-order coefficients exactly (``0 / c = 0``) and the forward one
-    the high-order ones, so each is taken where its bound is smaller; a coefficient within its
-    bound of 0 is 0 (the data do not determine it, and a residue there is not a term of L).
-    """
-    eps = np.finfo(float).eps
-    dc = 8 * eps * c  # w0 is a root refined to machine precision: c = w0^2 to a few ulps
-    n = len(a) - 1
-    fwd, efwd = [a[0]], [0.0]
-    for i in range(1, n + 1):
-        v = a[i] - c * fwd[-1]
-        efwd.append(eps * (abs(a[i]) + 2 * abs(c * fwd[-1])) + c * efwd[-1] + dc * abs(fwd[-1]))
-        fwd.append(v)
-    rem = fwd.pop()
-    efwd.pop()
-    alpha = a[::-1]  # lowest power first
-    bwd, ebwd = [], []
-    for j in range(n):
-        prev, eprev = (bwd[-1], ebwd[-1]) if bwd else (0.0, 0.0)
-        v = (alpha[j] - prev) / c
-        bwd.append(v)
-        ebwd.append((eps * (abs(alpha[j]) + abs(prev)) + eprev) / c + abs(v) * (eps + dc / c))
-    bwd, ebwd = bwd[::-1], ebwd[::-1]  # highest power first, like fwd
-    out = []
-    for f, ef, g, eg in zip(fwd, efwd, bwd, ebwd):
-        v, e = (f, ef) if ef <= eg else (g, eg)
-        out.append(0.0 if abs(v) <= e else v)
-    return out, rem
-
-
-def divide_axis_factor(q: QuasiPolynomial, w0: float, tol: float = AXIS_TOL) -> QuasiPolynomial | None:
-    """``Q / (s^2 + w0^2)`` when Q has that factor (to ``tol``, relative), else None.
-
-    The terms of Q whose orders agree mod 2 form ``s^r`` times a polynomial in ``u = s^2``;
-    each such group is divided by ``u + w0^2`` (:func:`_two_sided_quotient`: no rounding residue
-    left as a term where the exact quotient has none), and must leave no remainder.
-    """
-    groups: dict[float, dict[int, float]] = {}
-    for t in q.terms:
-        r = round(t.order % 2.0, 9) % 2.0
-        groups.setdefault(r, {})[int(round((t.order - r) / 2))] = t.coef
-    out = []
-    c = w0 * w0
-    for r, g in groups.items():
-        top = max(g)
-        if top == 0:  # a constant group has no factor u + w0^2 (w0 > 0)
-            return None
-        b, rem = _two_sided_quotient([g.get(k, 0.0) for k in range(top, -1, -1)], c)
-        if abs(rem) > tol * sum(abs(v) * w0 ** (2 * k) for k, v in g.items()):
-            return None
-        out += [(v, r + 2 * (top - 1 - i)) for i, v in enumerate(b) if v != 0.0]
-    p = QuasiPolynomial.from_terms(out)
-    return None if p.is_zero else p
-
-
-def deflate_axis_roots(q: QuasiPolynomial) -> tuple[QuasiPolynomial, list[float]]:
-    """``(P, [w...])`` with ``Q = P * prod (s^2 + w^2)``: every factor of Q found on the axis divided out.
-
-    Bounded: at most ``deg Q / 2`` divisions. Roots on the axis that are not such a factor
-    (a coincidence of fractional terms) stay in P.
-    """
-    p, used = q, []
-    for _ in range(int(q.degree // 2) + 1):
-        for w in axis_roots(p):
-            r = divide_axis_factor(p, float(w))
-            if r is not None:
-                p = r
-                used.append(float(w))
-                break
-        else:
-            break
-    return p, used
 
 
 #: how margins say L(jw) is real at every frequency (no isolated phase crossovers)
@@ -490,8 +411,16 @@ def _margins(loop: FractionalTF, sensitivity: bool) -> tuple[Margins, float | No
         return Margins(math.nan, math.nan, None, math.inf, None, 1.0, math.inf, math.inf, (), (), (), (),
                        notes=("L = 0 and its denominator has closed-loop poles in Re s >= 0: unstable for every "
                               "gain; gain margin: none (NaN)",)), None
-    n0, d0, delay_s = loop.split_delay()
+    n0_full, d0_full, delay_s = loop.split_delay()
     notes: list[str] = []
+    # a factor s^2 + w^2 of both N0 and D0: L has neither a pole nor a zero there (its values beside w are the
+    # reduced loop's), so the crossovers are the reduced loop's; it is a closed-loop mode on the axis for every gain
+    n0, d0, hidden = cancel_common_axis_factors(n0_full, d0_full)
+    if hidden:
+        notes.append(f"open-loop pole and zero cancel on the imaginary axis at w = {format_w(hidden)} rad/s: a "
+                     "closed-loop pole there for every gain (not internally stable); the crossovers and margins are "
+                     "the reduced loop's")
+    full, loop = loop, (FractionalTF(n0.shift(delay_s=delay_s), d0, loop.hidden_origin_order) if hidden else loop)
     poles_w, _ = axis_singularities(n0, d0, notes)
 
     wgc = gain_crossovers(n0, d0, notes)
@@ -531,6 +460,8 @@ def _margins(loop: FractionalTF, sensitivity: bool) -> tuple[Margins, float | No
 
     if not sensitivity:  # the caller needs no Ms (e.g. an optimizer without an Ms constraint)
         smin, wms = math.nan, None
+    elif hidden:  # S = D0/(D0 + N0 e^-sT) has the hidden mode as a pole on the axis
+        smin, wms = 0.0, float(hidden[0])
     elif delay_s > 0:
         smin, wms = min([_sensitivity_peak_band(loop, n0, d0, delay_s, wgc, wpc, notes)]
                         + _near_pole_minima(loop, poles_w))
@@ -552,21 +483,21 @@ def _margins(loop: FractionalTF, sensitivity: bool) -> tuple[Margins, float | No
     ms = math.nan if math.isnan(smin) else (1.0 / smin if smin > 0 else math.inf)
     ranges = None
     if poles_w.size:  # what a GM means here: the gains k > 0 that keep k L stable
-        ranges = gain_ranges(loop, gm_all, tail)
+        ranges = gain_ranges(full, gm_all, tail)
         notes.append("gains k > 0 with k L closed-loop stable: " + format_ranges(ranges, tail))
-    elif loop.hidden_origin_order > 0 or (np.isfinite(gm_all).sum() < MAX_RANGE_TESTS and not stable_or_undecided(loop)):
+    elif full.hidden_origin_order > 0 or (np.isfinite(gm_all).sum() < MAX_RANGE_TESTS and not stable_or_undecided(full)):
         try:  # an unstable loop: is any gain k > 0 stable? (one exact test per interval between crossing gains)
-            ranges = gain_ranges(loop, gm_all, tail)
+            ranges = gain_ranges(full, gm_all, tail)
         except (AnalysisError, ModelError) as exc:
             notes.append(f"the loop is not closed-loop stable; the gains k > 0 with k L stable are not decided ({exc})")
         else:
-            why = (f" (C and G cancel s^{loop.hidden_origin_order:g} at s = 0: a mode no gain moves)"
-                   if loop.hidden_origin_order > 0 else "")
+            why = (f" (C and G cancel s^{full.hidden_origin_order:g} at s = 0: a mode no gain moves)"
+                   if full.hidden_origin_order > 0 else "")
             notes.append("the loop is not closed-loop stable; gains k > 0 with k L stable: "
                          + format_ranges(ranges, tail) + why)
     if real_axis:
         gm, w_pc = math.nan, None   # -180 deg on whole bands: a continuum of critical gains, no one margin
-    if ranges == [] and tail is None:  # no gain stabilises: a gain margin (inf or a crossing's) would be a claim
+    if hidden or (ranges == [] and tail is None):  # no gain stabilises: a gain margin would be a claim
         gm, w_pc = math.nan, None
         notes.append("gain margin: none (NaN): k L is unstable for every gain k > 0, so no gain change reaches "
                      "stability and no margin to instability exists")

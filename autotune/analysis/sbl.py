@@ -28,6 +28,7 @@ from autotune.analysis.brent import brent_root
 from autotune.analysis.few_terms import unit_terms, value_and_log_slope
 from autotune.analysis.frequency import analysis_band
 from autotune.analysis.local_taylor import integer_coefs
+from autotune.analysis.sbl_raster import deepest_pixels, raster_steps, rasterize
 from autotune.analysis.stability import closed_loop_stability
 from autotune.analysis.threads import blas_single_threaded
 from autotune.errors import AnalysisError, ModelError
@@ -161,38 +162,69 @@ def _frequency_samples(plant: FractionalTF, per_decade: int = 200) -> np.ndarray
     return _sample_grid(plant, per_decade)[0]
 
 
-def _sample_grid(plant: FractionalTF, per_decade) -> tuple[np.ndarray, tuple[int, float, float, int]]:
-    """The samples and what the sample limit is checked on: ``(per_decade, lo, hi, count)``."""
+#: with dead time tau, linear samples over (0, w_end] at this many per rad/s times tau (20 per radian of delay phase)
+DELAY_SAMPLES_PER_RAD = 20.0
+
+
+def _sample_grid(plant: FractionalTF, per_decade, w_delay_to: float | None = None):
+    """The samples and what the sample limit is checked on: ``(per_decade, lo, hi, count, w_end)``. With dead
+    time the delay's phase roll is resolved linearly up to ``w_end = max(1e3 / tau, w_delay_to)``."""
     per_decade = _int_arg("per_decade", per_decade, 2, MAX_PER_DECADE)
     lo, hi = analysis_band(plant.num.without_delay(), plant.den, extra=[1.0])
     lo, hi = min(lo, 1e-4), max(hi, 1e4)
     n = int(per_decade * math.log10(hi / lo))
     delays = plant.num.delays()
-    n_delay = 20000 if delays and delays[-1] > 0 else 0
-    need = (per_decade, lo, hi, n + n_delay)
+    tau = delays[-1] if delays and delays[-1] > 0 else 0.0
+    w_end = max(1e3 / tau, w_delay_to or 0.0) if tau else 0.0
+    n_delay = int(math.ceil(DELAY_SAMPLES_PER_RAD * w_end * tau)) if tau else 0
+    need = (per_decade, lo, hi, n + n_delay, w_end)
     _check_samples(*need)
     w = np.logspace(math.log10(lo), math.log10(hi), n)
-    if n_delay:  # resolve the delay's phase roll up to 1e3 / tau
-        tau = delays[-1]
-        w = np.union1d(w, np.linspace(w[0], 1e3 / tau, n_delay))
+    if n_delay:
+        w = np.union1d(w, np.linspace(w[0], w_end, n_delay))
     return w, need
 
 
-def _check_samples(per_decade: int, lo: float, hi: float, n: int) -> None:
+def _check_samples(per_decade: int, lo: float, hi: float, n: int, w_end: float = 0.0) -> None:
     if n > MAX_CURVE_SAMPLES:  # the band spans every break frequency: at most ~620 decades
-        raise ModelError(f"per_decade {per_decade}: the boundary curve over {math.log10(hi / lo):.0f} decades of w "
-                         f"needs {n} samples; the limit is {MAX_CURVE_SAMPLES}")
+        why = f" and the dead time's phase resolved up to w = {w_end:.4g} rad/s (where the window's gains reach)" \
+            if w_end else ""
+        raise ModelError(f"per_decade {per_decade}: the boundary curve over {math.log10(hi / lo):.0f} decades of w"
+                         f"{why} needs {n} samples; the limit is {MAX_CURVE_SAMPLES} (narrow the window)")
+
+
+def window_reach(plant: FractionalTF, lam: float, tester: Tester, kp_range, ki_range) -> float | None:
+    """With dead time, a frequency above every w at which this tester's boundary can pass through the window
+    (there ``|C(jw)| g |G(jw)| = 1`` with ``|C(jw)| <= K + I w^-lam``, K and I the window's largest gains): the
+    delay's phase turns the curve through the window once per pi / tau of w, so it must be resolved that far.
+    None without dead time, or when |G| does not decay (a neutral loop: passes at every frequency)."""
+    n0, d0, tau = plant.split_delay()
+    r = d0.degree - n0.degree
+    if not tau or n0.is_zero or r <= 0:
+        return None
+    big_k = max(abs(float(x)) for x in kp_range)
+    big_i = max(abs(float(x)) for x in ki_range)
+    def top(q):  # |leading coefficient|: |G(jw)| ~ top(N0) / top(D0) w^-r far up
+        return abs(sum(t.coef for t in q.terms if t.order == q.degree))
+
+    cg = tester.gain_abs * top(n0) / top(d0)
+    w_asym = max((cg * big_k) ** (1 / r), (cg * big_i) ** (1 / (r + lam)) if big_i else 0.0)
+    lo, hi = analysis_band(n0, d0, extra=[1.0])
+    w = np.geomspace(min(lo, 1e-4), max(hi, 1e4, 10 * w_asym), 2000)
+    with np.errstate(all="ignore"):
+        reach = tester.gain_abs * np.abs(plant.freqresp(w)) * (big_k + big_i * w ** -lam) >= 1.0
+    return 1.25 * float(w[reach].max()) if reach.any() else None
 
 
 _SAMPLES: OrderedDict = OrderedDict()
 _SAMPLES_LOCK = threading.Lock()
 
 
-def _plant_samples(plant: FractionalTF, per_decade) -> tuple[np.ndarray, np.ndarray]:
+def _plant_samples(plant: FractionalTF, per_decade, w_delay_to: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``(w, G(jw))`` on :func:`_frequency_samples`, kept per (plant, per_decade) by content (read-only arrays):
     a tuner asks for the curves at every lam it tries, and only the lam-dependent part of the curve changes.
     The sample limit is checked on every call, cached or not."""
-    key = (plant, per_decade)
+    key = (plant, per_decade, w_delay_to)
     with _SAMPLES_LOCK:
         hit = _SAMPLES.get(key)
         if hit is not None:
@@ -201,7 +233,7 @@ def _plant_samples(plant: FractionalTF, per_decade) -> tuple[np.ndarray, np.ndar
         w, g_jw, need = hit
         _check_samples(*need)
         return w, g_jw
-    w, need = _sample_grid(plant, per_decade)
+    w, need = _sample_grid(plant, per_decade, w_delay_to)
     with np.errstate(all="ignore"):
         g_jw = plant.freqresp(w)
     if w.size > MAX_CACHED_SAMPLES:
@@ -216,12 +248,13 @@ def _plant_samples(plant: FractionalTF, per_decade) -> tuple[np.ndarray, np.ndar
 
 
 def boundary_curves(plant: FractionalTF, lam: float, tester: Tester = Tester(),
-                    per_decade: int = 200) -> tuple[BoundaryCurve, ...]:
+                    per_decade: int = 200, w_delay_to: float | None = None) -> tuple[BoundaryCurve, ...]:
     """All boundaries of the (Kp, Ki) plane for this plant, lam and tester (curve sampled
-    ``per_decade`` points per decade of w; distances refine on the exact curve anyway)."""
+    ``per_decade`` points per decade of w; distances refine on the exact curve anyway; with dead time
+    linearly up to ``w_delay_to`` at least, :func:`window_reach`)."""
     lam = _validate_lam(lam)
     plant.require_proper("plant")
-    w, g_jw = _plant_samples(plant, per_decade)
+    w, g_jw = _plant_samples(plant, per_decade, w_delay_to)
     kp, ki = _boundary_from_response(g_jw, w, lam, tester)
     ok = np.isfinite(kp) & np.isfinite(ki)
     curves = [BoundaryCurve("complex-root", kp[ok], ki[ok], w[ok])]
@@ -414,35 +447,6 @@ def _curve_point_fn(plant: FractionalTF, lam: float, tester: Tester):
     return point
 
 
-def _clip(u: np.ndarray, v: np.ndarray, n_rows: int, n_cols: int) -> tuple[np.ndarray, np.ndarray]:
-    """Liang-Barsky clip of every segment of a polyline to [-1, n] x [-1, n]: parameters (t0, t1)."""
-    ua, ub, va, vb = u[:-1], u[1:], v[:-1], v[1:]
-    du, dv = ub - ua, vb - va
-    t0, t1 = np.zeros_like(du), np.ones_like(du)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        for p_, q_ in ((-du, ua + 1), (du, n_cols - ua), (-dv, va + 1), (dv, n_rows - va)):
-            r = q_ / p_
-            t0 = np.where(p_ < 0, np.maximum(t0, r), t0)
-            t1 = np.where(p_ > 0, np.minimum(t1, r), t1)
-            t1 = np.where((p_ == 0) & (q_ < 0), -1.0, t1)
-    return t0, t1
-
-
-def _rasterize(barrier: np.ndarray, u: np.ndarray, v: np.ndarray) -> None:
-    """Mark the pixels a polyline (pixel coordinates) passes, each segment clipped to the raster."""
-    n_rows, n_cols = barrier.shape
-    ua, va = u[:-1], v[:-1]
-    du, dv = np.diff(u), np.diff(v)
-    t0, t1 = _clip(u, v, n_rows, n_cols)
-    for j in np.nonzero((t1 >= t0) & np.isfinite(du) & np.isfinite(dv))[0]:   # a NaN separates pieces
-        length = max(abs(du[j]), abs(dv[j])) * (t1[j] - t0[j])
-        t = np.linspace(t0[j], t1[j], int(math.ceil(length * 2)) + 2)
-        uu = np.rint(ua[j] + t * du[j]).astype(int)
-        vv = np.rint(va[j] + t * dv[j]).astype(int)
-        ok = (uu >= 0) & (uu < n_cols) & (vv >= 0) & (vv < n_rows)
-        barrier[vv[ok], uu[ok]] = True
-
-
 def _to_frame(p: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """The point where the ray ``p + t d`` (t > 0) leaves the box [lo, hi] (p inside it)."""
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -510,28 +514,6 @@ def _resolution(resolution) -> int:
     return _int_arg("resolution", n, MIN_RESOLUTION, MAX_RESOLUTION, big or "")
 
 
-def _deepest_pixels(depth: np.ndarray, labels: np.ndarray, count: int) -> list[tuple[int, int]]:
-    """(row, col) of each cell's deepest pixel, the first in row-major order on ties: one pass, not one per cell."""
-    if count == 0:
-        return []
-    top = np.zeros(count + 1)
-    top[1:] = ndimage.maximum(depth, labels, np.arange(1, count + 1))
-    flat = labels.ravel()
-    at_top = np.nonzero((flat > 0) & (depth.ravel() == top[flat]))[0]
-    _, first = np.unique(flat[at_top], return_index=True)
-    rows, cols = np.unravel_index(at_top[first], labels.shape)
-    return list(zip(rows.tolist(), cols.tolist()))
-
-
-def _raster_steps(u: np.ndarray, v: np.ndarray, n: int) -> int:
-    """Pixels :func:`_rasterize` visits for this polyline (segments clipped to the raster), without drawing."""
-    t0, t1 = _clip(u, v, n, n)
-    du, dv = np.diff(u), np.diff(v)
-    hit = (t1 >= t0) & np.isfinite(du) & np.isfinite(dv)   # a NaN separates pieces
-    length = np.maximum(np.abs(du), np.abs(dv))[hit] * (t1 - t0)[hit]
-    return int(np.sum(np.ceil(length * 2) + 2))
-
-
 @blas_single_threaded  # the cell method's (deg+1)^2 products: 2 spinning BLAS threads cost 40x on a busy machine
 def stability_region(
     plant: FractionalTF,
@@ -558,7 +540,8 @@ def stability_region(
         raise ModelError(f"window must be finite and increasing, got kp {kp_range}, ki {ki_range}")
     n = _resolution(resolution)
     testers = (Tester(),) + (spec.testers() if spec else ())
-    curves = tuple((t, boundary_curves(plant, lam, t)) for t in testers)
+    curves = tuple((t, boundary_curves(plant, lam, t, w_delay_to=window_reach(plant, lam, t, (k0, k1), (i0, i1))))
+                   for t in testers)
     polylines = []
     steps = 0
     for _, cs in curves:
@@ -567,20 +550,20 @@ def stability_region(
             kp, ki = _polyline(c, (k0, k1), (i0, i1), *pieces)
             u, v = (kp - k0) / (k1 - k0) * (n - 1), (ki - i0) / (i1 - i0) * (n - 1)
             polylines.append((u, v))
-            steps += _raster_steps(u, v, n)
+            steps += raster_steps(u, v, n)
     if steps > MAX_RASTER_STEPS:  # before drawing
         raise AnalysisError(f"drawing the boundary curves at resolution {n} visits {steps} pixels; the limit is "
                             f"{MAX_RASTER_STEPS} (lower resolution)")
     barrier = np.zeros((n, n), dtype=bool)
     for u, v in polylines:
-        _rasterize(barrier, u, v)
+        rasterize(barrier, u, v)
     labels, count = ndimage.label(~barrier)
     if count > MAX_CELLS:  # each cell costs an exact stability test
         raise AnalysisError(f"the boundaries cut the window into {count} cells at resolution {n}; the limit is "
                             f"{MAX_CELLS} (each is labelled by an exact test): narrow the window or lower resolution")
     depth = ndimage.distance_transform_edt(np.pad(~barrier, 1))[1:-1, 1:-1]
     kp_axis, ki_axis = np.linspace(k0, k1, n), np.linspace(i0, i1, n)
-    deepest = _deepest_pixels(depth, labels, count)
+    deepest = deepest_pixels(depth, labels, count)
     area = np.bincount(labels.ravel(), minlength=count + 1)[1:] / labels.size
     labels = labels - 1  # barrier pixels become -1, cells 0..count-1
     cells = []

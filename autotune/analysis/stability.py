@@ -18,8 +18,8 @@ the gain or the delay (a loop with several delays falls back to an adaptive grid
 Internal stability: a loop ``L = C G`` whose product cancelled a factor ``s^k`` between C and G
 (``FractionalTF.hidden_origin_order``, e.g. the integrator of a PI against a plant zero at s = 0)
 keeps that mode in ``C/(1 + L)`` or ``G/(1 + L)``: the verdict is "not internally stable" whatever
-the count of the reduced ``1 + L``. Other cancellations need no such record: FractionalTF cancels
-only ``s^k``, so a common factor elsewhere (``(s - 1)`` in C and G) stays in ``Q = D + N`` and is counted.
+the count of the reduced ``1 + L``. Other common factors of N and D stay in ``Q = D + N`` (FractionalTF cancels
+only ``s^k``) and are counted; one on the axis makes the loop marginal whatever the gain.
 
 Cross-check: Matignon's theorem on the polynomial in ``w = s**(1/m)`` for commensurate
 orders (:mod:`autotune.analysis.matignon`, re-exported here).
@@ -39,6 +39,7 @@ from autotune.analysis.frequency import needs_cells
 from autotune.analysis.local_taylor import arg_change_log, cell_axis_roots, cell_coefs
 from autotune.analysis.structured import value_at
 from autotune.analysis.matignon import MatignonResult, commensurate_m, matignon  # noqa: F401 (re-exported)
+from autotune.analysis.notes import format_w, hidden_mode_note
 from autotune.analysis.threads import blas_single_threaded
 from autotune.errors import AnalysisError, ModelError
 from autotune.models.fractional_tf import FractionalTF
@@ -134,9 +135,11 @@ def _axis_roots(q: QuasiPolynomial, tol: float) -> tuple[float, ...]:
         dc, dp = merge([ck * pk for ck, pk in zip(c, p)], p)
         if len(dc):
             x = np.unique(np.concatenate([x, positive_log_roots(dc, dp)]))
-    x = x[np.abs(x) < LOG_W_MAX]
+    x = np.sort(x[np.abs(x) < LOG_W_MAX])
     if x.size == 0:
         return ()
+    close = np.diff(x) < 1e-6  # a double root of R split by rounding (|Q| ~ sqrt(eps) at each): their midpoint
+    x = np.unique(np.concatenate([x, 0.5 * (x[1:] + x[:-1])[close]]))
     rel = relative_abs_at_log(q, x)
     hit = rel <= tol
     if not hit.any():
@@ -185,11 +188,6 @@ def _scaled_sum(terms, x: float) -> tuple[complex, float]:
     m = max(e)
     w = [math.exp(v - m) for v in e]
     return sum(wi * u for wi, (_, _, u) in zip(w, terms)), sum(w)
-
-
-def format_w(w) -> str:
-    """``"2"`` or ``"1, 3"``: frequencies for a note, 6 significant digits."""
-    return ", ".join(f"{float(v):.6g}" for v in w)
 
 
 def _wrap(a):
@@ -535,14 +533,6 @@ def characteristic(loop: FractionalTF) -> QuasiPolynomial:
     return q.shift(order=loop.hidden_origin_order) if loop.hidden_origin_order and not q.is_zero else q
 
 
-def hidden_mode_note(order: float) -> str:
-    """The note for a factor ``s^order`` cancelled between C and G (see the module docstring)."""
-    return (f"C and G cancel s^{order:g} at s = 0 (a pole of one against a zero of the other, e.g. the integral "
-            "action against a plant zero at the origin): the cancelled mode stays in the loop, so C/(1 + L) or "
-            f"G/(1 + L) keeps s^-{order:g} and the control signal (or, for a load, the output) grows like t^"
-            f"{order:g} under a step; not internally stable for any gains")
-
-
 @blas_single_threaded  # the cell method's (deg+1)^2 products: 2 spinning BLAS threads cost 40x on a busy machine
 def closed_loop_stability(loop: FractionalTF) -> StabilityVerdict:
     """Verdict on the unity-negative-feedback closed loop of ``L`` (internal stability: see the module).
@@ -573,8 +563,16 @@ def _closed_loop_stability(loop: FractionalTF) -> StabilityVerdict:
         notes.append(f"open-loop pole(s) on the imaginary axis at w = {format_w(poles_w)} rad/s: "
                      "1 + L is counted through Q = D + N, which has no zero there unless N vanishes too; "
                      "|L| -> inf there")
-    if q.has_delay:
-        delta, on_axis = _delayed_arg_increment(loop.num, loop.den)
+    if q.has_delay:  # (delay-free, a factor s^2 + w^2 of N and D stays in Q and is found on the axis below)
+        from autotune.analysis.axis_factors import cancel_loop_axis_factors  # (it imports this module)
+
+        counted, hidden_w = cancel_loop_axis_factors(loop)
+        a_hi -= 2.0 * len(hidden_w)  # Q = (s^2 + w^2) ... Q': the reduced Q' is counted
+        delta, on_axis = _delayed_arg_increment(counted.num, counted.den)
+        if hidden_w:
+            on_axis = True
+            notes.append(f"open-loop pole and zero cancel on the imaginary axis at w = {format_w(hidden_w)} rad/s: "
+                         "a closed-loop pole there for every gain (marginal; not counted in rhp_poles)")
         method = ("argument principle, exact between gain crossovers (dead time)" if len(loop.num.delays()) == 1
                   else "argument principle, adaptive grid (several dead times)")
     else:

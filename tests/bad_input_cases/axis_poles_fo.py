@@ -31,6 +31,9 @@ def grid_phase_crossovers(L, poles_w, lo_exp: float = -18.0, hi_exp: float = 4.0
         a, b = w[i], w[i + 1]
         if any(a <= p <= b for p in poles_w) or not (v.real[i] < 0 and v.real[i + 1] < 0):
             continue
+        if max(abs(v.imag[i]) / abs(v[i]), abs(v.imag[i + 1]) / abs(v[i + 1])) < 1e-13:
+            continue  # a sign of rounding only: (0.5 s + 1)/(s^2 (s + 0.5)(s^2 + 0.09)) has arg L + 180 ~ -1.5 w, and
+            # "changes sign" at w = 8e-17 where |Im L| / |L| ~ 1e-16 (a 10^4-per-decade step moves a real one by 1e-4)
         out.append(brentq(lambda x: complex(L.freqresp(x)).imag, a, b, xtol=1e-300, rtol=1e-14))
     return out
 

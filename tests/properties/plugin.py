@@ -33,7 +33,8 @@ def pytest_runtest_logreport(report):
     log = os.environ.get("PROPERTIES_JSONL")
     if log and report.when == "teardown" and not _WORKER[0]:  # the row is complete: keep it now, not only at the session's end
         with open(log, "a") as f:
-            f.write(json.dumps(dict(row, key=os.environ.get("PROPERTIES_KEY", ""))) + "\n")
+            f.write(json.dumps(dict(row, key=os.environ.get("PROPERTIES_KEY", ""),
+                                    commit=os.environ.get("PROPERTIES_COMMIT", "-"))) + "\n")
             f.flush()
             os.fsync(f.fileno())
 

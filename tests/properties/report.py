@@ -1,11 +1,13 @@
 """Run the property tests and write ``results/benchmarks/properties.md`` from that run.
 
-    python -m tests.properties.report [--profile ci|long] [--workers 2] [--out PATH] [--fresh]
+    python -m tests.properties.report [--profile ci|long] [--workers 2] [--out PATH] [--fresh] [--only EXPR]
 
 Each property's row is kept as it finishes (``results/benchmarks/properties_<profile>.jsonl``, keyed by the
 profile and the git trees of autotune/ and tests/): run the same command again after an interruption and
 the properties already finished on the same code are not run again (``--fresh`` runs them all); the table
-is written from every row of that code.
+is written from every row of that code. ``--only EXPR`` (pytest's ``-k``) runs the properties it selects
+(e.g. those that failed, after their fix) and takes every other row from the log's latest run of it, on
+whatever code it ran: the ``code`` column names each row's commit.
 
 The table has one row per property: profile, examples run (bodies entered, shrinking replays
 included), filtered (examples the reference could not judge), excluded (examples of a known open
@@ -53,15 +55,30 @@ def finished_rows(log: Path, key: str) -> list[dict]:
     return [r for r in rows.values() if r.get("outcome") != "failed"]  # a failure is run again
 
 
-def run(profile: str, workers: int, log: Path, fresh: bool = False) -> tuple[list[dict], float, int, int]:
+def latest_rows(log: Path) -> dict:
+    """The last row of each property in the log, on any code."""
+    rows = {}
+    for line in log.read_text().splitlines() if log.exists() else []:
+        try:
+            r = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        rows[r["nodeid"]] = r
+    return rows
+
+
+def run(profile: str, workers: int, log: Path, fresh: bool = False,
+        only: str | None = None) -> tuple[list[dict], float, int, int]:
     key = code_key(profile)
     done = [] if fresh else finished_rows(log, key)
     with tempfile.TemporaryDirectory() as tmp:
         js = Path(tmp) / "rows.json"
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                                text=True).stdout.strip() if key else "uncommitted"
         env = dict(os.environ, HYPOTHESIS_PROFILE=profile, PROPERTIES_JSON=str(js), MPLBACKEND="Agg",
-                   PROPERTIES_JSONL=str(log) if key else "", PROPERTIES_KEY=key)
+                   PROPERTIES_JSONL=str(log) if key else "", PROPERTIES_KEY=key, PROPERTIES_COMMIT=commit)
         cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "tests.properties.plugin",
-               "tests/properties"] + (["-n", str(workers)] if workers > 1 else [])
+               "tests/properties"] + (["-n", str(workers)] if workers > 1 else []) + (["-k", only] if only else [])
         cmd += [arg for r in done for arg in ("--deselect", r["nodeid"])]
         if done:
             print(f"resuming: {len(done)} properties already finished on this code (--fresh runs them again)",
@@ -72,8 +89,14 @@ def run(profile: str, workers: int, log: Path, fresh: bool = False) -> tuple[lis
         rows = json.loads(js.read_text()) if js.exists() else []
     if code == 5 and done:  # every property was already finished: nothing collected is no failure
         code = 0
+    for r in rows:
+        r.setdefault("commit", commit)
     seen = {r["nodeid"] for r in rows}
-    return sorted(rows + [r for r in done if r["nodeid"] not in seen], key=lambda r: r["nodeid"]), wall, code, len(done)
+    rows += [r for r in done if r["nodeid"] not in seen]
+    if only:  # the properties not selected: the log's latest row of each, on whatever code it ran
+        seen = {r["nodeid"] for r in rows}
+        rows += [r for n, r in latest_rows(log).items() if n not in seen]
+    return sorted(rows, key=lambda r: r["nodeid"]), wall, code, len(done)
 
 
 def table(rows: list[dict], profile: str, wall: float, code: int, workers: int, resumed: int = 0) -> str:
@@ -87,9 +110,16 @@ def table(rows: list[dict], profile: str, wall: float, code: int, workers: int, 
         + f" · pytest exit {code}. Produced by "
         "`python -m tests.properties.report` from that run.",
         "",
-        "| property | profile | examples run | filtered | excluded (known class) | failures | outcome | wall (s) |",
-        "|---|---|---:|---:|---:|---:|---|---:|",
+        "| property | profile | code | examples run | filtered | excluded (known class) | failures | outcome | wall (s) |",
+        "|---|---|---|---:|---:|---:|---:|---|---:|",
     ]
+    commits: dict = {}
+    for r in rows:
+        commits[r.get("commit", "-")] = commits.get(r.get("commit", "-"), 0) + 1
+    if len(commits) > 1:
+        lines[3:3] = [f"Rows from runs on {len(commits)} commits (column code): "
+                      + ", ".join(f"{c} ({n} properties)" for c, n in commits.items())
+                      + "; a property re-run after a fix is on the later one.", ""]
     known = {}
     for r in rows:
         name = r["nodeid"].split("::")[-1]
@@ -98,7 +128,8 @@ def table(rows: list[dict], profile: str, wall: float, code: int, workers: int, 
         for k, v in exc.items():
             known[k] = known.get(k, 0) + v
         fails = 1 if r["outcome"] == "failed" else 0
-        lines.append(f"| `{module}::{name}` | {r.get('profile', profile)} | {r.get('examples', '-')} | "
+        lines.append(f"| `{module}::{name}` | {r.get('profile', profile)} | {r.get('commit', '-')} | "
+                     f"{r.get('examples', '-')} | "
                      f"{r.get('filtered', '-')} | {sum(exc.values()) if exc else 0} | {fails} | {r['outcome']} | "
                      f"{r['wall_s']:.1f} |")
     if known:
@@ -123,10 +154,12 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default=str(ROOT / "results" / "benchmarks" / "properties.md"))
     ap.add_argument("--fresh", action="store_true", help="run every property, even those finished on this code")
+    ap.add_argument("--only", metavar="EXPR", default=None,
+                    help="run the properties pytest -k EXPR selects; the others' rows from the log's latest run")
     a = ap.parse_args(argv)
     log = ROOT / "results" / "benchmarks" / f"properties_{a.profile}.jsonl"
     log.parent.mkdir(parents=True, exist_ok=True)
-    rows, wall, code, resumed = run(a.profile, a.workers, log, a.fresh)
+    rows, wall, code, resumed = run(a.profile, a.workers, log, a.fresh, a.only)
     text = table(rows, a.profile, wall, code, a.workers, resumed)
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     Path(a.out).write_text(text)

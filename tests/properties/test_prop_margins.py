@@ -40,10 +40,6 @@ def _analyse(case, sensitivity=False):
         return None
 
 
-def _rhp(L):
-    return closed_loop_stability(L).rhp_poles
-
-
 def _gain(k):
     return FractionalTF.gain(float(k))
 
@@ -53,8 +49,26 @@ def _separated(values, i, rel):
     return all(abs(math.log(x / v)) > rel for j, x in enumerate(values) if j != i and x > 0)
 
 
+def _counts_across(L, gains, i):
+    """``(rhp below, rhp above, step)``: the RHP counts of ``k (1 -+ step) L`` across the i-th crossing gain k,
+    from the step EPS widened (x10, at most 3 times) while either side is still reported on the axis: at a
+    flat phase crossing the pole leaves the axis slowly (1/(s^2 + 0.125 s^0.9 + 1) under 3 + 2/s^1.3: damping
+    1.1e-10 at k (1 -+ 1e-4), mpmath's root; inside AXIS_TOL, so "marginal"). None when the step would reach
+    another crossing first (two crossings at the same gain may cancel in the count) or none leaves the axis."""
+    k = gains[i]
+    for step in (EPS, 10 * EPS, 100 * EPS, 1000 * EPS):
+        if not _separated(gains, i, 20 * step):
+            return None
+        lo, hi = (closed_loop_stability(L.series(_gain(k * (1 + sgn * step)))) for sgn in (-1, 1))
+        if not (lo.axis_poles or hi.axis_poles):
+            return lo.rhp_poles, hi.rhp_poles, step
+    return None
+
+
 @settings(max_examples=n_examples(200))
 @given(loop_cases())
+@example(LoopCase("fo_commensurate", num=((1.0, 0.0),), den=((1.0, 2.0), (0.125, 0.9), (1.0, 0.0)), delay_s=0.0,
+                  kp=3.0, ki=2.0, lam=1.3))  # a flat crossing: the long profile's finding (see _counts_across)
 def test_scaling_by_the_gain_margin_puts_a_pole_on_the_axis(case):
     tally()
     got = _analyse(case)
@@ -67,14 +81,17 @@ def test_scaling_by_the_gain_margin_puts_a_pole_on_the_axis(case):
             continue
         lw = complex(L.freqresp(w)) if w > 0 else L.dc_gain()
         assert abs(1 + k * lw) <= ON_AXIS_TOL, (case, i, k, w, lw)
-        if not _separated(m.gm_abs_all, i, 20 * EPS) or not (1e-8 < k < 1e8):
-            continue  # two crossings at the same gain may cancel in the count; extreme k: see bounded-time property
+        if not (1e-8 < k < 1e8):
+            continue  # extreme k: see the bounded-time property
         try:
-            below, above = _rhp(L.series(_gain(k * (1 - EPS)))), _rhp(L.series(_gain(k * (1 + EPS))))
+            counts = _counts_across(L, m.gm_abs_all, i)
         except AutotuneError:
             tally_filtered()
             continue
-        assert below != above, (case, i, k, w, below, above)
+        if counts is None:  # crossings too close to step across one alone, or a pole too slow to leave the axis
+            continue
+        below, above, step = counts
+        assert below != above, (case, i, k, w, below, above, step)
     # the headline numbers are the crossings they name
     up = [g for g in m.gm_abs_all if g > 1]
     down = [g for g in m.gm_abs_all if 0 < g < 1]
@@ -84,6 +101,8 @@ def test_scaling_by_the_gain_margin_puts_a_pole_on_the_axis(case):
 
 @settings(max_examples=n_examples(200))
 @given(loop_cases())
+@example(LoopCase("unstable", num=((1.0, 2.0), (1.0, 0.0)), den=((1.0, 2.0), (1.0, 0.0)), delay_s=0.0, kp=1.0,
+                  ki=1.0, lam=1.0))  # the long profile's finding: s^2 + 1 cancels on the axis (no crossover at w = 1)
 def test_rotating_by_the_phase_margin_puts_a_pole_on_the_axis(case):
     tally()
     got = _analyse(case)
@@ -154,6 +173,8 @@ def _match(found, reported, rel=1e-7):
 
 @settings(max_examples=n_examples(200))
 @given(loop_cases())
+@example(LoopCase("rational", num=((31.622776601683793, 3.0), (126.49110640673517, 1.0)),
+                  den=((1.0, 3.0), (3.0, 2.0), (4.0, 1.0), (2.0, 0.0)), delay_s=0.0, kp=9.0, ki=1.0, lam=1.0))
 def test_a_dense_grid_finds_the_reported_crossings_and_no_others(case):
     tally()
     got = _analyse(case)
@@ -173,14 +194,15 @@ def test_a_dense_grid_finds_the_reported_crossings_and_no_others(case):
     wpc = wpc[wpc <= stop]
     assert not _match(wgc, rep_gc), ("gain crossover missed", case, _match(wgc, rep_gc), m.gain_crossovers_rad_s)
     assert not _match(wpc, rep_pc), ("phase crossover missed", case, _match(wpc, rep_pc), m.phase_crossovers_rad_s)
-    # reported but not on the grid: only a tangency (no sign change) may escape a grid
+    # reported but not on the grid: a tangency (no sign change), or a crossing narrower than the grid's step (the
+    # dip of |L| beside an axis zero: 1.9956 and 2.0044 rad/s around the zero at 2 of 31.6 s (s^2 + 4) / ((s + 1)
+    # (s^2 + 2 s + 2)) under 9 + 1/s, found by the long profile): either way it must be one, |L| = 1 or arg L = -180
     for x in _match(rep_gc, wgc):
-        v = np.log(np.abs(L.freqresp(x * np.array([1 - 1e-6, 1 + 1e-6]))))
-        assert np.sign(v[0]) == np.sign(v[1]), ("reported gain crossover not on the grid", case, x, m.gain_crossovers_rad_s)
+        lw = complex(L.freqresp(x))
+        assert abs(math.log(abs(lw))) <= ON_AXIS_TOL, ("reported gain crossover is none", case, x, lw)
     for x in _match(rep_pc, wpc):
-        v = L.freqresp(x * np.array([1 - 1e-6, 1 + 1e-6]))
-        assert np.sign(v[0].imag) == np.sign(v[1].imag), ("reported phase crossover not on the grid", case, x,
-                                                          m.phase_crossovers_rad_s)
+        lw = complex(L.freqresp(x))
+        assert abs(lw.imag) <= ON_AXIS_TOL * abs(lw) and lw.real < 0, ("reported phase crossover is none", case, x, lw)
 
 
 @settings(phases=[Phase.explicit])

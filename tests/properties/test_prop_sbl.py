@@ -106,3 +106,22 @@ def test_zero_at_origin_sbl_regression(case, data):
     v = closed_loop_stability(loop(FOPID(1.0, -0.9, 1.0), case.plant))
     cell = region.cells[region.labels[2, 30]]  # Ki ~ -0.86
     assert v.rhp_poles == cell.rhp_poles, (cell, v)
+
+
+def test_delay_curves_reach_the_window_regression():
+    """23.7 e^-2s / (s + 1) in Kp (-10, 30), Ki (-1, 3) (the long profile's finding): the boundary passes through
+    the window once per pi/2 rad/s up to w ~ 711 rad/s (Kp ~ 30), but the curves were sampled linearly only to
+    1e3/tau = 500 rad/s, so cells merged across undrawn passes (433 RHP poles inside a cell labelled 423).
+    Every deep pixel of every cell now has its cell's count (at most 40 checked, spread over the cells)."""
+    plant = LoopCase("rational_delay", num=((23.71373705661655, 0.0),), den=((1.0, 1.0), (1.0, 0.0)),
+                     delay_s=2.0, kp=10.0, ki=1.0, lam=1.0).plant
+    for window in (((-10.0, 30.0), (-1.0, 3.0)), ((-0.2, 0.2), (-0.05, 0.2))):
+        region = stability_region(plant, 1.0, *window, resolution=60)
+        depth = ndimage.distance_transform_edt(np.pad(region.labels >= 0, 1))[1:-1, 1:-1]
+        deep = np.argwhere(depth >= 3)
+        kp_axis, ki_axis = np.linspace(*region.kp_range, 60), np.linspace(*region.ki_range, 60)
+        for r, c in deep[np.unique(np.linspace(0, len(deep) - 1, 40).astype(int))] if len(deep) else []:
+            cell = region.cells[region.labels[r, c]]
+            v = closed_loop_stability(loop(FOPID(float(kp_axis[c]), float(ki_axis[r]), 1.0), plant))
+            assert v.rhp_poles == cell.rhp_poles, (window, (kp_axis[c], ki_axis[r]), cell, v)
+

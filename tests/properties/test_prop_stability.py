@@ -13,13 +13,14 @@ from __future__ import annotations
 
 
 import numpy as np
-from hypothesis import given, settings
+import pytest
+from hypothesis import example, given, settings
 
 from autotune.analysis.stability import characteristic, closed_loop_stability, matignon
-from autotune.errors import AutotuneError
+from autotune.errors import AutotuneError, ModelError
 from tests.properties import n_examples, tally, tally_filtered
 from tests.properties import _reference as ref
-from tests.strategies import loop_cases
+from tests.strategies import LoopCase, loop_cases
 
 
 def _verdict(L):
@@ -33,20 +34,32 @@ def _verdict(L):
 @settings(max_examples=n_examples(200))
 @given(loop_cases(kinds=("rational", "high_degree", "unstable", "integrator"), kp_range=(-2.0, 20.0),
                   ki_range=(-1.0, 20.0)))
+@example(LoopCase("rational", num=((1.0, 3.0), (3.0, 2.0), (3.0, 1.0), (1.0, 0.0)),
+                  den=((1.0, 3.0), (3.0, 2.0), (3.0, 1.0), (1.0, 0.0)), delay_s=0.0, kp=-1.0, ki=0.0, lam=1.0))
+@example(LoopCase("rational", num=((1.0, 3.0),), den=((1.0, 3.0), (3.0, 2.0), (3.0, 1.0), (1.0, 0.0)), delay_s=0.0,
+                  kp=-1.0, ki=0.0, lam=1.0))
 def test_stability_equals_np_roots_on_integer_loops(case):
     tally()
     if case.lam != 1.0:
         case = type(case)(case.kind, case.num, case.den, case.delay_s, case.kp, case.ki, 1.0)
     L = case.loop
-    rhp, marginality = ref.roots_count(ref.char_poly_integer(L))
+    q = L.den + L.num
+    if q.is_zero:  # 1 + L = 0 identically (C = -1 on G = 1, found by the long profile): a typed refusal
+        with pytest.raises(ModelError):
+            closed_loop_stability(L)
+        return
+    rhp, marginality = ref.roots_count(ref.dense(q))
     if marginality < 1e-6:
         tally_filtered()
         return
     v = _verdict(L)
     if v is None:
         return
+    # 1 + L -> 0 as s -> inf (the leading terms of D and N cancel: -1 on s^3/(s + 1)^3, the long profile's case):
+    # the loop is ill-posed, T = L/(1 + L) improper, a closed-loop pole at infinity: not stable whatever Q's roots
+    ill_posed = q.degree < max(L.num.degree, L.den.degree)
     assert v.rhp_poles == rhp, (case, v, rhp)
-    assert v.stable == (rhp == 0 and not _cancels_at_origin(case)), (case, v, rhp)
+    assert v.stable == (rhp == 0 and not _cancels_at_origin(case) and not ill_posed), (case, v, rhp)
 
 
 def _cancels_at_origin(case) -> bool:
