@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 from autotune.analysis.margins import Margins, margins
 from autotune.analysis.metrics import ise_parseval, metric_step_s, response_metrics
+from autotune.analysis.sbl import Tester, boundary_curves, boundary_distance
 from autotune.analysis.search_peak import search_peak_u
 from autotune.analysis.simulate import simulate
 from autotune.analysis.stability import closed_loop_stability
@@ -173,3 +174,18 @@ def _reasons(problem: Problem, values: dict, obj: float, g) -> tuple[str, ...]:
 
 
 __all__ = ["Evaluation", "evaluate", "metric_value", "LOOP_METRICS"]
+
+
+def stability_distance(problem: Problem, c: FOPID, stable: bool, curves_by_lam: dict | None = None) -> float:
+    """Signed distance of (Kp, Ki) to the stability boundary of lam (+ inside the stable region).
+    ``curves_by_lam``: a cache of the sampled curves by lam (a PI's one lam: computed once per tune)."""
+    if curves_by_lam is None:
+        curves_by_lam = {}
+    curves = curves_by_lam.get(c.lam)
+    if curves is None:
+        curves = boundary_curves(problem.plant, c.lam, per_decade=40)
+        if len(curves_by_lam) >= 8:
+            curves_by_lam.clear()
+        curves_by_lam[c.lam] = curves
+    d = boundary_distance(curves, problem.plant, c.lam, Tester(), c.kp, c.ki)
+    return d if stable else -d

@@ -124,8 +124,13 @@ def combine(problem: Problem, c: FOPID, members, fidelity: str) -> SetEvaluation
                          tuple(reasons))
 
 
-def evaluate_set(problem: Problem, c: FOPID, fidelity: str = "certify") -> SetEvaluation:
-    """Every member of the problem's plant set evaluated at ``fidelity``, and their aggregate."""
+def evaluate_set(problem: Problem, c: FOPID, fidelity: str = "certify", pool=None) -> SetEvaluation:
+    """Every member of the problem's plant set evaluated at ``fidelity``, and their aggregate; through ``pool``
+    (an :class:`autotune.member_pool.MemberPool`: in parallel, cached by content) when given."""
     if problem.plant_set is None:
         raise ValueError(f"problem {problem.name!r} has no plant set")
-    return combine(problem, c, (evaluate(p, c, fidelity) for p in member_problems(problem)), fidelity)
+    if pool is None:
+        members = (evaluate(p, c, fidelity) for p in member_problems(problem))
+    else:
+        members = (ev for ev, _ in pool.evaluate(member_problems(problem), c, fidelity))
+    return combine(problem, c, members, fidelity)

@@ -13,7 +13,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
-from autotune.evaluation import evaluate
+from autotune.member_pool import MemberPool
 from autotune.models.controllers import FOPID
 from autotune.problem import Problem
 from autotune.tune import TuningResult, tune
@@ -64,31 +64,34 @@ def _worse(direction: int, a: float, b: float) -> bool:
     return a > b if direction > 0 else a < b
 
 
-def verify(problem: Problem, c: FOPID, plants, labels, on_done=None) -> Verification:
+def verify(problem: Problem, c: FOPID, plants, labels, on_done=None, pool: MemberPool | None = None) -> Verification:
     """Certify ``c`` on each of ``plants`` (the problem's objective, constraints and stability; certify
     fidelity). ``on_done``: called once per plant (a progress bar). An analysis error at a plant counts as
-    a violation there."""
+    a violation there. ``pool``: the plants in parallel (and cached by content), a batch at a time."""
     single = dataclasses.replace(problem, plant_set=None)
     directions = {k.metric: (1 if k.op == "<=" else -1) for k in problem.constraints}
     worst: dict = {}
     bad = []
-    for plant, label in zip(plants, labels):
-        try:
-            ev = evaluate(dataclasses.replace(single, plant=plant), c, "certify")
-        except ArithmeticError as exc:
-            bad.append((label, math.inf, (f"analysis error: {type(exc).__name__}: {exc}",)))
-        else:
-            metrics = [("objective", 1, ev.objective)] + [(m, d, ev.values.get(m, math.nan))
-                                                         for m, d in directions.items()]
-            if not ev.stable:
-                metrics = [("objective", 1, math.inf)]
-            for m, d, v in metrics:
-                if m not in worst or _worse(d, v, worst[m][0]):
-                    worst[m] = (float(v), label)
-            if not ev.feasible:
-                bad.append((label, ev.max_violation, ev.reasons))
-        if on_done is not None:
-            on_done()
+    pool = pool or MemberPool()
+    problems = [dataclasses.replace(single, plant=plant) for plant in plants]
+    step = 4 * pool.jobs if pool.client is None else 64
+    for start in range(0, len(problems), step):
+        rows = pool.evaluate_each(problems[start:start + step], c, "certify")
+        for (ev, _, exc), label in zip(rows, labels[start:start + step]):
+            if exc is not None:
+                bad.append((label, math.inf, (f"analysis error: {type(exc).__name__}: {exc}",)))
+            else:
+                metrics = [("objective", 1, ev.objective)] + [(m, d, ev.values.get(m, math.nan))
+                                                             for m, d in directions.items()]
+                if not ev.stable:
+                    metrics = [("objective", 1, math.inf)]
+                for m, d, v in metrics:
+                    if m not in worst or _worse(d, v, worst[m][0]):
+                        worst[m] = (float(v), label)
+                if not ev.feasible:
+                    bad.append((label, ev.max_violation, ev.reasons))
+            if on_done is not None:
+                on_done()
     bad.sort(key=lambda t: -t[1] if t[1] == t[1] else -math.inf)
     return Verification(len(plants), worst, tuple(bad), len(bad), objective_name=problem.objective or "objective")
 
@@ -112,13 +115,23 @@ class RobustResult:
 
 
 def tune_robust(problem: Problem, verify_plants=(), verify_labels=(), refine: bool = False,
-                max_rounds: int = MAX_REFINE_ROUNDS, on_done=None, **tune_kwargs) -> RobustResult:
+                max_rounds: int = MAX_REFINE_ROUNDS, on_done=None, jobs: int = 1, client=None,
+                **tune_kwargs) -> RobustResult:
     """Tune on the set, verify on ``verify_plants``; with ``refine``, add the worst violator and re-tune
-    (from the last design) until the verification finds none, at most ``max_rounds`` times."""
+    (from the last design) until the verification finds none, at most ``max_rounds`` times. Members and
+    verification plants run in ``jobs`` worker processes (or on the Dask ``client``), through one
+    :class:`autotune.member_pool.MemberPool` whose cache spans the rounds (the old members at the warm start,
+    a verification plant added to the set)."""
     if problem.plant_set is None:
         raise ValueError(f"problem {problem.name!r} has no plant set")
-    r = tune(problem, **tune_kwargs)
-    ver = verify(problem, r.controller, verify_plants, verify_labels, on_done) if len(verify_plants) else None
+    with MemberPool(jobs, client) as pool:
+        return _tune_robust(problem, list(verify_plants), list(verify_labels), refine, max_rounds, on_done, pool,
+                            tune_kwargs)
+
+
+def _tune_robust(problem, verify_plants, verify_labels, refine, max_rounds, on_done, pool, tune_kwargs):
+    r = tune(problem, pool=pool, **tune_kwargs)
+    ver = verify(problem, r.controller, verify_plants, verify_labels, on_done, pool) if len(verify_plants) else None
     rounds, added, notes = 0, [], []
     by_label = dict(zip(verify_labels, verify_plants))
     while refine and ver is not None and not ver.ok:
@@ -129,10 +142,10 @@ def tune_robust(problem: Problem, verify_plants=(), verify_labels=(), refine: bo
         label = ver.violators[0][0]
         problem = dataclasses.replace(problem, plant_set=problem.plant_set.with_member(by_label[label], label))
         kw = dict(tune_kwargs, warm_start=r.controller)
-        r = tune(problem, **kw)
+        r = tune(problem, pool=pool, **kw)
         rounds += 1
         added.append(label)
-        ver = verify(problem, r.controller, verify_plants, verify_labels, on_done)
+        ver = verify(problem, r.controller, verify_plants, verify_labels, on_done, pool)
     if added:
         notes.append(f"refine: {rounds} round(s), added {', '.join(added)}; the verification sample then holds "
                      "those members (it is no longer wholly independent of the set)")

@@ -16,13 +16,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from autotune.analysis.sbl import boundary_curves, boundary_distance, Tester
 from autotune.analysis.threads import blas_single_threaded
 from autotune.errors import AnalysisError, ModelError
-from autotune.evaluation import Evaluation, evaluate
+from autotune.evaluation import Evaluation, evaluate, stability_distance  # noqa: F401 (re-exported)
 from autotune.models.controllers import FOPID
 from autotune.problem import DesignSpace, Problem
-from autotune.robust import evaluate_set, member_problems
+from autotune.member_pool import MemberPool
+from autotune.robust import combine, evaluate_set, member_problems
 from autotune.solvers import Options, PlainProblem, SolverResult, Status, get_solver
 from autotune.solvers.multistart import starting_points
 from autotune.tune_starts import (_stable_cell, _stable_point_scan,  # noqa: F401 (tests import it from here)
@@ -47,32 +47,19 @@ def with_family(problem: Problem, family: str | None) -> Problem:
     return dataclasses.replace(problem, design=design)
 
 
-def stability_distance(problem: Problem, c: FOPID, stable: bool, curves_by_lam: dict | None = None) -> float:
-    """Signed distance of (Kp, Ki) to the stability boundary of lam (+ inside the stable region).
-    ``curves_by_lam``: a cache of the sampled curves by lam (a PI's one lam: computed once per tune)."""
-    if curves_by_lam is None:
-        curves_by_lam = {}
-    curves = curves_by_lam.get(c.lam)
-    if curves is None:
-        curves = boundary_curves(problem.plant, c.lam, per_decade=40)
-        if len(curves_by_lam) >= 8:
-            curves_by_lam.clear()
-        curves_by_lam[c.lam] = curves
-    d = boundary_distance(curves, problem.plant, c.lam, Tester(), c.kp, c.ki)
-    return d if stable else -d
+def _evaluate(problem: Problem, c: FOPID, fidelity: str, pool: MemberPool | None = None):
+    """The problem's plant alone (an Evaluation), or every member of its plant set through ``pool``."""
+    return evaluate(problem, c, fidelity) if problem.plant_set is None else evaluate_set(problem, c, fidelity, pool)
 
 
-def _evaluate(problem: Problem, c: FOPID, fidelity: str):
-    """The problem's plant alone (an Evaluation), or every member of its plant set (a SetEvaluation)."""
-    return evaluate(problem, c, fidelity) if problem.plant_set is None else evaluate_set(problem, c, fidelity)
-
-
-def _signed_distance(problem: Problem, c: FOPID, ev, curves: dict) -> float:
-    """:func:`stability_distance`; over a plant set the least over its members (one curve cache each)."""
+def _search_point(problem: Problem, c: FOPID, curves: dict, pool: MemberPool | None):
+    """A search evaluation and the signed distance to the stability boundary (+ inside the stable region);
+    over a plant set the least over its members."""
     if problem.plant_set is None:
-        return stability_distance(problem, c, ev.stable, curves)
-    return min(stability_distance(p, c, e.stable, curves.setdefault(i, {}))
-               for i, (p, e) in enumerate(zip(member_problems(problem), ev.members)))
+        ev = evaluate(problem, c, "search")
+        return ev, stability_distance(problem, c, ev.stable, curves)
+    rows = (pool or MemberPool()).evaluate(member_problems(problem), c, "search", distance=True)
+    return combine(problem, c, (e for e, _ in rows), "search"), min(d for _, d in rows)
 
 
 @dataclass
@@ -109,7 +96,7 @@ def _keep_feasible(stats: SearchStats, f: float, u: np.ndarray) -> None:
         del kept[MAX_FEASIBLE_KEPT:]
 
 
-def compile_problem(problem: Problem) -> PlainProblem:
+def compile_problem(problem: Problem, pool: MemberPool | None = None) -> PlainProblem:
     """The plain form: unit-box variables, f = objective, g = [stability, scaled constraints, finite objective].
 
     A parameter whose bounds are equal is fixed: it is not a variable of the plain problem (the
@@ -149,8 +136,7 @@ def compile_problem(problem: Problem) -> PlainProblem:
         c = d.controller(physical(u))
         stats.evaluations += 1
         try:
-            ev = _evaluate(problem, c, "search")
-            dist = _signed_distance(problem, c, ev, curves_by_lam)
+            ev, dist = _search_point(problem, c, curves_by_lam, pool)
         except ArithmeticError as exc:  # AnalysisError, or an overflow inside an analysis: infeasible here
             stats.errors.append((c, str(exc) if isinstance(exc, AnalysisError) else f"{type(exc).__name__}: {exc}"))
             out = (2.0 * worst[0] + 1.0, np.ones(n_g))
@@ -208,6 +194,7 @@ def compile_problem(problem: Problem) -> PlainProblem:
         "starts_info": geo,
         "backoff": backoff,  # per constraint, in its units; the tuner raises one where the certificate disagrees
         "clear_cache": cache.clear,
+        "pool": pool,  # a plant set's member evaluations (parallel, cached), or None
         "frequency": {"w_rad_s": w, "G_jw": plant.freqresp(w)},
         "plant": {"num_terms": tuple((t.coef, t.order, t.delay_s) for t in plant.num.terms),
                   "den_terms": tuple((t.coef, t.order, t.delay_s) for t in plant.den.terms),
@@ -277,14 +264,15 @@ class TuningResult:
         return out
 
 
-def _certify(problem: Problem, c: FOPID) -> tuple[Evaluation, tuple[str, ...]]:
-    ev = _evaluate(problem, c, "certify")
+def _certify(problem: Problem, c: FOPID, pool: MemberPool | None = None) -> tuple[Evaluation, tuple[str, ...]]:
+    ev = _evaluate(problem, c, "certify", pool)
     active = tuple(str(k) for k, g in zip(problem.constraints, ev.g)
                    if math.isfinite(g) and abs(g) <= 1e-3 * max(abs(k.bound), 1.0))
     return ev, active
 
 
-def _bound_analysis(problem: Problem, c: FOPID, ev: Evaluation) -> tuple[tuple[str, ...], tuple[str, ...]]:
+def _bound_analysis(problem: Problem, c: FOPID, ev: Evaluation,
+                    pool: MemberPool | None = None) -> tuple[tuple[str, ...], tuple[str, ...]]:
     """Parameters on a bound, and those where the objective keeps improving past it (a runaway).
 
     A fixed parameter (equal bounds) is neither: the user fixed it."""
@@ -305,7 +293,7 @@ def _bound_analysis(problem: Problem, c: FOPID, ev: Evaluation) -> tuple[tuple[s
                     continue
                 pushed = dataclasses.replace(c, **{name: b + step})
                 try:
-                    ev2 = _evaluate(problem, pushed, "certify")
+                    ev2 = _evaluate(problem, pushed, "certify", pool)
                 except Exception:
                     continue
                 if ev.feasible and ev2.feasible and ev2.objective < ev.objective * (1 - 1e-6):
@@ -360,7 +348,7 @@ def _recalibrate(problem: Problem, plain: PlainProblem, c: FOPID, cert: Evaluati
     if not cert.stable:
         return False
     try:
-        ev = _evaluate(problem, c, "search")
+        ev = _evaluate(problem, c, "search", plain.extras.get("pool"))
     except ArithmeticError:
         return False
     backoff, raised = plain.extras["backoff"], []
@@ -420,7 +408,7 @@ def default_options(problem: Problem, seed: int = 0) -> Options:
 @blas_single_threaded
 def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None = None, seed: int = 0,
          starts: int = 1, options: Options | None = None, polish: str | None = None,
-         warm_start=None) -> TuningResult:
+         warm_start=None, pool: MemberPool | None = None, jobs: int = 1) -> TuningResult:
     """Minimise the problem's objective under its constraints and certify the answer.
 
     ``starts`` local runs from the best starts the stability boundary locus gives
@@ -440,7 +428,19 @@ def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None =
     boundary locus has no stable cell there), ``unbounded`` (a design meeting every constraint has
     objective -inf); or an AnalysisError when no candidate design can be certified at all. A search
     evaluation whose analysis raises counts as infeasible at that point (counted in the notes).
+
+    A plant set's members are evaluated through ``pool`` (:class:`autotune.member_pool.MemberPool`: worker
+    processes or a Dask cluster, each member's result cached by content), or a pool of ``jobs`` worker
+    processes made for this call (``jobs`` = 1: in this process, still cached).
     """
+    if problem.plant_set is None or pool is not None:
+        return _tune(problem, solver, family, seed, starts, options, polish, warm_start, pool)
+    with MemberPool(jobs) as own:
+        return _tune(problem, solver, family, seed, starts, options, polish, warm_start, own)
+
+
+def _tune(problem: Problem, solver: str, family, seed: int, starts: int, options, polish, warm_start,
+          pool: MemberPool | None) -> TuningResult:
     t0 = time.perf_counter()
     problem = with_family(problem, family)
     if problem.objective is None:
@@ -449,7 +449,8 @@ def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None =
     if problem.plant_set is not None and any(n.split(":")[0] in ("casadi", "cvxpy") for n in (solver, polish or "")):
         raise ValueError(f"solver {solver!r}, polish {polish!r}: casadi and cvxpy formulate the nominal plant alone; "
                          "a plant set needs a solver of f and g (nlopt, scipy, multistart)")
-    plain = compile_problem(problem)
+    plain = compile_problem(problem, pool)
+    pool_before = None if pool is None else (pool.evaluations, pool.hits)
     stats: SearchStats = plain.extras["stats"]
     physical = plain.extras["physical"]
     if not s.available():
@@ -465,7 +466,7 @@ def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None =
     def consider(r, c):
         nonlocal best
         try:
-            ev, active = _certify(problem, c)
+            ev, active = _certify(problem, c, pool)
         except ArithmeticError as exc:  # AnalysisError (or an overflow): this candidate has no certificate
             cert_errors.append(f"C(s) = {c}: {exc}" if isinstance(exc, AnalysisError)
                                else f"C(s) = {c}: {type(exc).__name__}: {exc}")
@@ -557,7 +558,7 @@ def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None =
         unbounded.insert(0, c)
     for cu in unbounded:
         try:
-            evu = ev if cu is c else _evaluate(problem, cu, "certify")
+            evu = ev if cu is c else _evaluate(problem, cu, "certify", pool)
         except ArithmeticError:
             continue
         if evu.stable and evu.objective == -math.inf and evu.max_violation <= 1e-9:
@@ -586,9 +587,13 @@ def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None =
             status = Status.INFEASIBLE
             notes.append("the solver reported success but the certificate finds the point infeasible")
         notes.append("not feasible: " + "; ".join(ev.reasons))
-    at, runaway = _bound_analysis(problem, c, ev)
+    at, runaway = _bound_analysis(problem, c, ev, pool)
     if runaway:
         notes.append("degenerate: the optimum runs away along a bound; add an effort or bandwidth limit")
+    if pool_before is not None:
+        ran, hits = pool.evaluations - pool_before[0], pool.hits - pool_before[1]
+        notes.append(f"plant set: {ran} member evaluations ({pool.stats()['ran_on']}), {hits} more taken from the "
+                     "cache of members already evaluated at the same design")
     name = f"{solver}+{polish}" if polish else solver
     return TuningResult(problem.name, problem.design.family, c, ev, name, status, nfev,
                         time.perf_counter() - t0, active, at, runaway, tuple(notes), problem.horizon_s,

@@ -5,11 +5,12 @@ each member) with the refine loop against a verification sample (256 further Lat
 box, an independent seed, plus its 32 corners), certified on each plant; next to it the nominal-tuned design
 (the seed problem's optimum) certified on the same plants (its worst case, its effort violations) and the
 per-plant re-tuned optimum of each set member and of the worst verification plant (the price of robustness).
-Times are CPU seconds (``time.process_time``) of single runs in this process; members are evaluated in
-series (the parallel member evaluation of issue 10 item 4 is not built).
+Times are wall seconds of single runs (``time.perf_counter``): the members and the verification plants are
+evaluated in ``--jobs`` worker processes (default 2, :class:`autotune.member_pool.MemberPool`); the first
+round's tune is also timed in one process, next to one nominal tune, and must give the same design.
 
-``python -m benchmarks.robust [--members K] [--verify N]`` writes results/benchmarks/robust.md (the default
-run; a smaller run prints its table only).
+``python -m benchmarks.robust [--members K] [--verify N] [--jobs J]`` writes results/benchmarks/robust.md (the
+default run; a smaller run prints its table only).
 """
 
 from __future__ import annotations
@@ -27,15 +28,15 @@ ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "results" / "benchmarks" / "robust.md"
 
 
-def _cpu(fn):
-    t = time.process_time()
+def _wall(fn):
+    t = time.perf_counter()
     out = fn()
-    return out, time.process_time() - t
+    return out, time.perf_counter() - t
 
 
-def run(members: int | None = None, n_verify: int = 256, families=("fopi", "pi"), log=print) -> dict:
-    from autotune.evaluation import evaluate
+def run(members: int | None = None, n_verify: int = 256, families=("fopi", "pi"), log=print, jobs: int = 2) -> dict:
     from autotune.io.plant_set_file import verification_plants
+    from autotune.member_pool import MemberPool
     from autotune.io.problem_file import load_problem
     from autotune.problem import PlantSet
     from autotune.robust_tune import verify, tune_robust
@@ -48,18 +49,23 @@ def run(members: int | None = None, n_verify: int = 256, families=("fopi", "pi")
         problem = dataclasses.replace(problem, plant_set=ps)
     nominal = dataclasses.replace(problem, plant_set=None)
     plants, labels = verification_plants(ps, n_verify)
-    out = {"members": len(ps), "verify": len(plants), "families": {}}
+    out = {"members": len(ps), "verify": len(plants), "families": {}, "jobs": jobs}
+    pool = MemberPool(jobs)
     for fam in families:
         log(f"{fam}: robust tune on {len(ps)} members, refine against {len(plants)} plants ...")
-        rr, t_robust = _cpu(lambda: tune_robust(problem, plants, labels, refine=True, family=fam))
-        first, t_first = _cpu(lambda: tune(problem, family=fam))  # the tune alone (no verification), timed
-        nom, t_nom = _cpu(lambda: tune(nominal, family=fam))
+        rr, t_robust = _wall(lambda: tune_robust(problem, plants, labels, refine=True, family=fam, jobs=jobs))
+        first, t_first = _wall(lambda: tune(problem, family=fam))  # the tune alone (no verification), 1 process
+        first_j, t_first_j = _wall(lambda: tune(problem, family=fam, jobs=jobs))  # and in `jobs` workers
+        if first_j.controller != first.controller:
+            raise AssertionError(f"{fam}: --jobs {jobs} tuned {first_j.controller}, one process {first.controller}")
+        nom, t_nom = _wall(lambda: tune(nominal, family=fam))
         log(f"  robust {rr.result.controller} ({t_robust:.1f} s with verification), nominal {nom.controller}")
         fam_problem = with_family(nominal, fam)
         set_plants = rr.problem.plant_set.members
 
         def on(plist, c):
-            return [evaluate(dataclasses.replace(fam_problem, plant=g), c, "certify") for g in plist]
+            rows = pool.evaluate([dataclasses.replace(fam_problem, plant=g) for g in plist], c, "certify")
+            return [ev for ev, _ in rows]
 
         rob_set, rob_ver = rr.result.certificate.members, on(plants, rr.result.controller)
         nom_set, nom_ver = on(set_plants, nom.controller), on(plants, nom.controller)
@@ -74,11 +80,12 @@ def run(members: int | None = None, n_verify: int = 256, families=("fopi", "pi")
         own = [tune(dataclasses.replace(fam_problem, plant=g), family=fam) for g in retune_plants]
         rob_on = [e.objective for e in rob_set] + ([rob_ver[worst_i].objective] if worst_i is not None else [])
         prices = [r / o.objective - 1.0 for r, o in zip(rob_on[:len(set_plants)], own) if o.feasible]
-        ver2 = verify(problem, nom.controller, plants, labels)
-        ver1 = verify(problem, first.controller, plants, labels)  # the 17-member design, before refine
+        ver2 = verify(problem, nom.controller, plants, labels, pool=pool)
+        ver1 = verify(problem, first.controller, plants, labels, pool=pool)  # the 17-member design, before refine
         corner = [lab.startswith("corner") for lab in labels]
         out["families"][fam] = {
-            "robust": rr, "t_robust": t_robust, "t_tune": t_first, "first": first, "nominal": nom, "t_nominal": t_nom,
+            "robust": rr, "t_robust": t_robust, "t_tune": t_first, "t_tune_jobs": t_first_j, "first": first,
+            "nominal": nom, "t_nominal": t_nom,
             "robust_worst_set": max(e.objective for e in rob_set),
             "robust_worst_verify": max((e.objective for e in rob_ver), default=math.nan),
             "nominal_worst_set": max(e.objective for e in nom_set),
@@ -97,6 +104,7 @@ def run(members: int | None = None, n_verify: int = 256, families=("fopi", "pi")
             "price_max_pct": 100 * max(prices) if prices else math.nan,
             "retuned_infeasible": sum(not o.feasible for o in own),
         }
+    pool.close()
     return out
 
 
@@ -108,10 +116,11 @@ def table(res: dict) -> str:
         f"{datetime.date.today()} · Python {platform.python_version()} · {platform.machine()} · problems/"
         "dc_motor_robust.toml (GM >= 4.5 dB, PM >= 20 deg, peak |u| <= 10/3 on a 15 % step, stability; worst-case "
         "ISE). Verification: 256 Latin-hypercube plants of the box (seed independent of the set's) + its 32 "
-        "corners, each certified exactly (certify fidelity). CPU seconds of one run each, members in series.",
+        f"corners, each certified exactly (certify fidelity). Wall seconds of one run each; members and verification "
+        f"plants in {res['jobs']} worker processes (`--jobs {res['jobs']}`).",
         "",
         "| family | design | C(s) | worst ISE on the set | worst ISE on the verification plants | constraints "
-        "on the verification plants | refine rounds | CPU s |",
+        "on the verification plants | refine rounds | wall s |",
         "|---|---|---|---:|---:|---|---:|---:|",
     ]
     for fam, r in res["families"].items():
@@ -142,10 +151,14 @@ def table(res: dict) -> str:
     for fam, r in res["families"].items():
         lines.append(f"| {fam} | {r['worst_plant']} | {r['retuned_worst_plant']:.6f} | {r['robust_worst_verify']:.6f}"
                      f" | {r['price_worst_pct']:.1f} % | {r['price_mean_pct']:.1f} % | {r['price_max_pct']:.1f} % |")
-    lines += ["", "Time of the tune alone (no verification) next to one nominal tune in the same run (CPU s):", "",
-              "| family | robust tune, first round | members | nominal tune | ratio |", "|---|---:|---:|---:|---:|"]
+    j = res["jobs"]
+    lines += ["", f"Time of the tune alone (no verification; the same design both ways) next to one nominal tune in the "
+                  f"same run (wall s; target: under 30 s with --jobs 2 on 17 members):", "",
+              f"| family | members | robust tune, 1 process | robust tune, --jobs {j} | speed-up | nominal tune | "
+              f"ratio (--jobs {j} / nominal) |", "|---|---:|---:|---:|---:|---:|---:|"]
     for fam, r in res["families"].items():
-        lines.append(f"| {fam} | {r['t_tune']:.1f} | {n} | {r['t_nominal']:.1f} | {r['t_tune'] / r['t_nominal']:.1f} |")
+        lines.append(f"| {fam} | {n} | {r['t_tune']:.1f} | {r['t_tune_jobs']:.1f} | {r['t_tune'] / r['t_tune_jobs']:.2f}x"
+                     f" | {r['t_nominal']:.2f} | {r['t_tune_jobs'] / r['t_nominal']:.1f} |")
     notes = []
     for fam, r in res["families"].items():
         for note in r["robust"].notes:
@@ -163,9 +176,10 @@ def main(argv=None) -> int:
     ap.add_argument("--members", type=int, default=None, help="the first K members of the set (development)")
     ap.add_argument("--verify", type=int, default=256)
     ap.add_argument("--family", choices=["fopi", "pi"], default=None)
+    ap.add_argument("--jobs", type=int, default=2, help="worker processes for the members and verification plants")
     a = ap.parse_args(argv)
     fams = (a.family,) if a.family else ("fopi", "pi")
-    res = run(a.members, a.verify, fams, log=lambda s: print(s, file=sys.stderr, flush=True))
+    res = run(a.members, a.verify, fams, log=lambda s: print(s, file=sys.stderr, flush=True), jobs=a.jobs)
     text = table(res)
     print(text)
     if a.members is None and a.verify == 256 and a.family is None:

@@ -45,8 +45,10 @@ def layer_of(name: str) -> str:
         return head
     if len(parts) == 2 and head in ("problem", "plots", "cli", "errors", "tune"):
         return head
-    if len(parts) == 2 and head in ("evaluation", "robust"):  # what a design achieves against a problem (a set)
+    if len(parts) == 2 and head in ("evaluation", "robust", "member_pool"):  # a design against a problem (a set)
         return "problem"
+    if len(parts) == 2 and head == "workers":  # how worker processes start: imports nothing from autotune
+        return "errors"
     if len(parts) == 2 and head in ("tune_starts", "robust_tune"):  # where the tuner starts; tuning over a set
         return "tune"
     raise AssertionError(f"{name}: no layer for this module; add it to the layering rule")

@@ -226,8 +226,8 @@ def test_the_best_certified_search_point_is_returned(monkeypatch):
     seen = {}
     compile_real = tune_mod.compile_problem
 
-    def spy(problem):
-        plain = compile_real(problem)
+    def spy(problem, pool=None):
+        plain = compile_real(problem, pool)
         seen["stats"] = plain.extras["stats"]
         return plain
 

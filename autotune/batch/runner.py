@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import faulthandler
 import os
-import queue
 import signal
 import sys
 import threading
@@ -35,10 +34,9 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
 
 from autotune.errors import AutotuneError
+from autotune.workers import kill_pool, limit_threads, process_pool
 
 STATUSES = ("ok", "error", "timeout", "worker_lost")
-THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
-              "VECLIB_MAXIMUM_THREADS": "1", "NUMEXPR_NUM_THREADS": "1"}
 #: a job past its soft deadline by this much more is ended by killing its worker
 HARD_GRACE_S = 2.0
 _TIMEOUT_MARK = "Timeout ("  # what faulthandler writes when its watchdog fires
@@ -74,38 +72,6 @@ class Outcome:
 
 
 # ---------------------------------------------------------------------------------------------- worker side
-_THREADS_LIMITED = False
-
-
-def _limit_threads() -> None:
-    global _THREADS_LIMITED
-    if not _THREADS_LIMITED:
-        for k, v in THREAD_ENV.items():
-            os.environ.setdefault(k, v)
-        try:
-            from threadpoolctl import threadpool_limits
-
-            threadpool_limits(1)
-        except Exception:  # noqa: BLE001 - thread limits are an optimisation, never a job failure
-            pass
-        _THREADS_LIMITED = True
-
-
-def _orphan_watch(parent: int) -> None:
-    while True:
-        time.sleep(0.5)
-        if os.getppid() != parent:  # the coordinator died (SIGKILL, OOM): its jobs are nobody's
-            os.kill(os.getpid(), signal.SIGKILL)
-
-
-def _worker_init() -> None:
-    """loky worker initializer: Ctrl-C is the coordinator's to handle; one BLAS thread; the worker ends
-    itself when the coordinator dies (so a killed run leaves no orphan computing)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _limit_threads()
-    threading.Thread(target=_orphan_watch, args=(os.getppid(),), daemon=True, name="autotune-orphan-watch").start()
-
-
 class _SoftDeadline:
     """Raise JobTimeout in the calling thread after ``timeout_s`` (SIGALRM in the main thread, else an
     asynchronous exception set from a timer thread)."""
@@ -180,7 +146,7 @@ def execute(fn: Callable, args: tuple, timeout_s: float | None = None, marker: s
 
     ``marker``: a file that exists while the job runs (the coordinator's evidence of which jobs were running
     when a worker died); the hard-deadline watchdog writes its traceback there before ending the process."""
-    _limit_threads()
+    limit_threads()
     t0 = time.perf_counter()
     if marker and marker.startswith("dask:"):
         marker = _local_marker(marker[5:])
@@ -235,28 +201,12 @@ class LokyBackend:
 
     def _executor(self):
         if self.executor is None:
-            from joblib.externals.loky.process_executor import ProcessPoolExecutor
-
-            self.executor = ProcessPoolExecutor(max_workers=self.n_workers, initializer=_worker_init,
-                                                env=dict(THREAD_ENV))
+            self.executor = process_pool(self.n_workers)
         return self.executor
 
     def kill(self):
         if self.executor is not None:
-            # loky's shutdown(kill_workers=True) drops its pending work items while their ids may still wait in
-            # its internal id queue; its manager thread then looks one up and dies on a KeyError with a traceback
-            # on stderr (seen on Ctrl-C with 2 jobs per worker in flight). Nothing is submitted after a kill, so
-            # empty that queue first: every id left is a future shutdown fails anyway.
-            ids = getattr(self.executor, "_work_ids", None)
-            while ids is not None:
-                try:
-                    ids.get_nowait()
-                except queue.Empty:
-                    break
-            try:
-                self.executor.shutdown(wait=False, kill_workers=True)
-            except Exception:  # noqa: BLE001 - a broken executor may fail to shut down; its workers are gone
-                pass
+            kill_pool(self.executor)
             self.executor = None
 
     def close(self):

@@ -142,6 +142,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "2^k corners (k <= 6); 0: not beyond the set")
     t.add_argument("--refine", action="store_true",
                    help="a [plant_set]: add the verification's worst violator to the set and re-tune, until none")
+    t.add_argument("--jobs", type=integer(1, 1024), default=1,
+                   help="a [plant_set]: worker processes evaluating its members and verification plants (default 1)")
+    t.add_argument("--scheduler", metavar="ADDR", default=None,
+                   help="a [plant_set]: evaluate the members on an existing Dask scheduler, tcp://HOST:PORT")
     t.add_argument("--json", action="store_true")
     t.add_argument("--plot", metavar="FILE.png", help="the optimum in its (Kp, Ki) region and its step response")
     t.set_defaults(func=cmd_tune)

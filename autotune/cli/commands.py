@@ -197,8 +197,9 @@ def cmd_tune(args) -> int:
             raise AutotuneError(f"{opt} {name}: not installed (pip install {get_solver(name).library})")
     if problem.plant_set is not None:
         return _tune_set(problem, args)
-    if args.refine:
-        raise AutotuneError("--refine: the problem has no [plant_set] (it refines a plant set)")
+    for opt, given in (("--refine", args.refine), ("--jobs", args.jobs > 1), ("--scheduler", args.scheduler)):
+        if given:
+            raise AutotuneError(f"{opt}: the problem has no [plant_set] (it applies to a plant set's members)")
     r = tune(problem, args.solver, args.family, args.seed, args.starts, polish=args.polish)
     if args.plot:
         _plot_tuning(problem, r, args.plot)
@@ -257,8 +258,18 @@ def _tune_set(problem, args) -> int:
     if args.refine and not plants:
         raise AutotuneError("--refine needs a verification sample: a [plant_set.perturbation] and --verify > 0")
     progress = _PassProgress(len(plants), quiet=False)
-    rr = tune_robust(problem, plants, labels, args.refine, on_done=progress, solver=args.solver,
-                     family=args.family, seed=args.seed, starts=args.starts, polish=args.polish)
+    cluster = None
+    if args.scheduler:
+        from autotune.batch.runner import DaskBackend
+
+        cluster = DaskBackend(None, args.scheduler, args.jobs)  # ClusterError (exit 2) naming the address
+    try:
+        rr = tune_robust(problem, plants, labels, args.refine, on_done=progress, jobs=args.jobs,
+                         client=None if cluster is None else cluster.client, solver=args.solver,
+                         family=args.family, seed=args.seed, starts=args.starts, polish=args.polish)
+    finally:
+        if cluster is not None:
+            cluster.close()
     r, ev = rr.result, rr.result.certificate
     if args.plot:
         _plot_tuning(problem, r, args.plot)
