@@ -9,12 +9,15 @@ margin both ways (``min(gm_increase_db, -gm_decrease_db)``), as the SBL testers 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
 
 from autotune.analysis.margins import Margins, margins
-from autotune.analysis.metrics import ise_parseval, metric_step_s, response_metrics
+from autotune.analysis.metrics import ise_parseval, metric_step_s, peak_abs, response_metrics
 from autotune.analysis.sbl import Tester, boundary_curves, boundary_distance
 from autotune.analysis.search_peak import search_peak_u
 from autotune.analysis.simulate import simulate
@@ -114,11 +117,40 @@ def metric_value(name: str, problem: Problem, c: FOPID, m: Margins, cache: dict,
             except AnalysisError:  # e.g. a Kd term the reference mode cannot take: the fine stepping mode
                 resp = simulate(g, c, which, problem.horizon_s,
                                 metric_step_s(g, c, problem.horizon_s, _CERTIFY_DT_S / 10), "stepping")
-            cache[which] = response_metrics(resp)
+                cache[which] = response_metrics(resp)
+            else:
+                cache[which] = _peak_resampled(g, c, problem.horizon_s, resp, response_metrics(resp))
     rm = cache[which]
     if name in ("overshoot_pct", "rise_time_s", "settling_time_s"):
         return getattr(rm, name)
     return getattr(rm, name.rsplit("_", 1)[0])
+
+
+#: the certificate re-samples the reference this much finer up to just past its sampled overshoot peak
+PEAK_RESAMPLING = 16
+_PEAK_SAMPLES_MAX = 8_000
+
+
+def _peak_resampled(g, c: FOPID, horizon_s: float, resp, rm):
+    """The certificate's overshoot from the reference re-sampled PEAK_RESAMPLING times finer (at most
+    _PEAK_SAMPLES_MAX samples) up to just past the sampled peak of y: between samples the peak of a fast loop is
+    higher (3.0114 % against 3 % sampled at 2 ms on 10/(s + 4) e^-0.01s under a FO-PI, the long profile's
+    case; the sampled maximum's error falls as dt^2, 256x here; the parabola through the finest peak's
+    neighbours takes it further)."""
+    if resp.input != "setpoint" or not rm.overshoot_pct > 0 or resp.t_s.size < 3:
+        return rm
+    from autotune.analysis.timeresp import reference_response
+
+    t, y = resp.t_s, resp.y
+    i = int(np.nanargmax(y))
+    if i == t.size - 1:  # still rising at the horizon: no peak between samples to find
+        return rm
+    dt = float(t[1] - t[0])
+    t_end = min(float(t[min(i + 2, t.size - 1)]), horizon_s)
+    fine = reference_response(g, c, "setpoint", t_end, max(dt / PEAK_RESAMPLING, t_end / _PEAK_SAMPLES_MAX),
+                              signals=("y",))
+    peak = max(peak_abs(np.clip(fine.y, 0.0, None)), float(y[i]))  # the finer samples' peak, parabola-refined
+    return dataclasses.replace(rm, overshoot_pct=max(0.0, 100.0 * (peak - 1.0)))
 
 
 @blas_single_threaded

@@ -8,7 +8,7 @@ says feasible, the design is checked by other code paths:
 - stability: np.roots (integer, delay-free), Matignon (commensurate FO), Pade poles (dead time),
   else the argument principle alone (non-commensurate FO: no second reference);
 - GM (both ways), PM and Ms from a dense grid with bracketing (``_reference``);
-- peak |u| and overshoot from the reference response at 1 ms and the stepping simulation at 1 ms
+- peak |u| and overshoot from the reference response at 1 ms and the stepping simulation at 0.25 ms
   (tolerances: the reference's 1e-6 relative, the stepping's second-order error 1e-4 relative);
 - ISE: the objective against an independent Parseval quadrature (scipy quad on log w) and
   against the time integral of e^2 (a lower bound over the horizon).
@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import quad
 
@@ -37,7 +37,7 @@ from autotune.solvers import Options
 from autotune.tune import tune
 from tests.properties import n_examples, tally, tally_filtered
 from tests.properties import _reference as ref
-from tests.strategies import loop_cases
+from tests.strategies import LoopCase, loop_cases
 
 KINDS = ("rational", "rational_delay", "fo_commensurate", "fo_noncommensurate", "unstable", "integrator")
 
@@ -126,6 +126,8 @@ def _ise_quad(L) -> float:
 
 @settings(max_examples=n_examples(200, long=3000, dev=5))
 @given(loop_cases(kinds=KINDS), specs())
+@example(LoopCase("rational_delay", num=((10.0, 0.0),), den=((1.0, 1.0), (4.0, 0.0)), delay_s=0.01, kp=1.0, ki=1.0,
+                  lam=1.0), ("fopi", (("overshoot_pct", "<=", 3.0),)))  # long profile: stepping at 1 ms said 3.0114 %
 def test_every_feasible_design_passes_an_independent_check(case, spec):
     tally()
     family, cons = spec
@@ -160,7 +162,9 @@ def test_every_feasible_design_passes_an_independent_check(case, spec):
         elif metric in ("u_peak_setpoint", "overshoot_pct"):
             if resp_ref is None:
                 h = metric_step_s(p.plant, c, horizon, 1e-3)  # the certificate's step: fast loops need a finer one
-                resp_step = simulate(p.plant, c, "setpoint", horizon, h, "stepping")
+                # the stepping at h / 4: at h its own error (order 2) passes 1e-4 on fast loops (overshoot 3.0114 %
+                # at h = 1 ms, 3.00010 at 0.1 ms, 2.99996 at 0.01 ms on the long profile's case below)
+                resp_step = simulate(p.plant, c, "setpoint", horizon, h / 4, "stepping")
                 try:
                     resp_ref = reference_response(p.plant, c, "setpoint", horizon, h)
                 except AutotuneError:
