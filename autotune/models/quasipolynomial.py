@@ -7,6 +7,7 @@ fractional orders (any real a >= 0) and dead times (tau >= 0) in one exact form.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Iterable
@@ -38,18 +39,24 @@ class Term:
     delay_s: float = 0.0
 
 
-def _check_term(coef, order, delay_s=0.0, *, where: str) -> Term:
+def _check_term(coef, order, delay_s=0.0, *, where: str, index: int | None = None) -> Term:
     try:
         c, a, tau = float(coef), float(order), float(delay_s)
     except (TypeError, ValueError):
-        raise ModelError(f"{where}: coefficient, order and delay must be real numbers, got {coef!r}, {order!r}, {delay_s!r}") from None
-    if not np.isfinite(c):
-        raise ModelError(f"{where}: coefficient must be finite, got {c}")
-    if not np.isfinite(a) or a < 0:
-        raise ModelError(f"{where}: order must be a finite real number >= 0, got {a}")
-    if not np.isfinite(tau) or tau < 0:
-        raise ModelError(f"{where}: delay_s must be finite and >= 0, got {tau}")
+        raise ModelError(f"{_at(where, index)}: coefficient, order and delay must be real numbers, got {coef!r}, "
+                         f"{order!r}, {delay_s!r}") from None
+    if not math.isfinite(c):
+        raise ModelError(f"{_at(where, index)}: coefficient must be finite, got {c}")
+    if not math.isfinite(a) or a < 0:
+        raise ModelError(f"{_at(where, index)}: order must be a finite real number >= 0, got {a}")
+    if not math.isfinite(tau) or tau < 0:
+        raise ModelError(f"{_at(where, index)}: delay_s must be finite and >= 0, got {tau}")
     return Term(c, round(a, _ORDER_DIGITS) + 0.0, round(tau, _ORDER_DIGITS) + 0.0)
+
+
+def _at(where: str, index: int | None) -> str:
+    """The key path of a term for an error message (formatted only when one is raised)."""
+    return where if index is None else f"{where}[{index}]"
 
 
 #: products of at most this many term pairs are multiplied out in plain Python (QuasiPolynomial._small_product)
@@ -95,7 +102,7 @@ class QuasiPolynomial:
                 raise ModelError(f"{where}[{i}]: a term is (coefficient, order[, delay_s]), got {t!r}") from None
             if len(items) not in (2, 3):
                 raise ModelError(f"{where}[{i}]: a term is (coefficient, order[, delay_s]), got {t!r}")
-            term = _check_term(*items, where=f"{where}[{i}]")
+            term = _check_term(*items, where=where, index=i)
             key = (term.order, term.delay_s)
             merged[key] = merged.get(key, 0.0) + term.coef
         out = tuple(
