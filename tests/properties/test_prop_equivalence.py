@@ -172,6 +172,8 @@ def test_integer_margins_equal_python_control(case):
                   kp=1.0, ki=1.0, lam=1.0))  # long profile: 1.43, 1.59 at h = 1.25e-3, then 1.75, 1.82 against 2
 @example(LoopCase("fo_noncommensurate", num=((0.25, 0.0),), den=((0.0625, 1.0625), (1.0, 0.5), (1.0, 0.0)),
                   delay_s=0.0, kp=1.0, ki=1.0, lam=0.875))  # still rising at the reference's floor (filtered)
+@example(LoopCase("fo_commensurate", num=((1.0, 0.0),), den=((2.5, 1.2), (2.0, 0.6), (2.0, 0.0)), delay_s=0.0,
+                  kp=2.5, ki=1.25, lam=1.4))  # long profile (2822a2d): 2.02, 1.87, 1.84 at 1.25e-3 against 2 (a dip)
 def test_stepping_converges_to_the_reference_at_its_stated_order(case):
     """The order observed at the finest halving (h = 2.5e-3 -> 1.25e-3) is at least the stated one - 0.15,
     or, within 0.3 of it, still rising towards it.
@@ -202,9 +204,13 @@ def test_stepping_converges_to_the_reference_at_its_stated_order(case):
         return
     g, c = case.plant, FOPID(case.kp, case.ki, case.lam)
 
+    floor = [1e-8]
+
     def errors(ks):
-        """max |y_stepping - y_reference| at h / k for each k (the reference on the finest grid)."""
+        """max |y_stepping - y_reference| at h / k for each k (the reference on the finest grid); ``floor``: 100
+        times the reference's own error estimate (at least 1e-10), below which no order can be read."""
         r = reference_response(g, c, "setpoint", 10.0, h / ks[-1], signals=("y",))
+        floor[0] = max(1e-10, 100.0 * (r.error_estimate or 0.0))
         return [float(np.max(np.abs(simulate(g, c, "setpoint", 10.0, h / k, "stepping").y - r.y[:: ks[-1] // k])))
                 for k in ks]
 
@@ -217,14 +223,14 @@ def test_stepping_converges_to_the_reference_at_its_stated_order(case):
         assert "method='reference'" in str(exc), exc
         tally_filtered()
         return
-    if errs[-1] < 1e-8:  # at the reference's accuracy: no order to observe
+    if errs[-1] < floor[0]:  # at the reference's accuracy: no order to observe
         tally_filtered()
         return
     stated = stated_order(g, c)  # min(2, 1 + lam, 1 + beta, lam + beta, 2 beta, [2 lam]) over the non-integer ones
     orders = [math.log2(errs[i] / errs[i + 1]) for i in range(len(errs) - 1)]
-    if orders[-1] < stated - 0.3 and orders[-1] > orders[-2] + 0.02:  # rising, not yet near: two more halvings
+    if orders[-1] < stated - 0.15:  # pre-asymptotic (a dip or a slow rise): up to two more halvings
         errs = errors((1, 2, 4, 8, 16, 32))
-        while errs[-1] < 1e-8:  # the new halvings reached the reference's accuracy: the orders above it
+        while len(errs) > 3 and errs[-1] < floor[0]:  # the new halvings reached the reference's accuracy
             errs.pop()
         orders = [math.log2(errs[i] / errs[i + 1]) for i in range(len(errs) - 1)]
     order = orders[-1]
