@@ -99,10 +99,23 @@ def test_scaling_by_the_gain_margin_puts_a_pole_on_the_axis(case):
     assert m.gm_decrease_db == (20 * math.log10(max(down)) if down else -math.inf)
 
 
+#: relative accuracy of a reported crossing frequency that the on-axis checks allow for (times |d log|L| / d log w|)
+W_REL_TOL = 1e-11
+
+
+def _log_slope(L, w):
+    """``|d log|L| / d log w|`` at w (central difference over 1e-7 relative)."""
+    a, b = np.log(np.abs(L.freqresp(np.array([w * (1 - 1e-7), w * (1 + 1e-7)]))))
+    return abs(b - a) / 2e-7 if np.isfinite(a) and np.isfinite(b) else 0.0
+
+
 @settings(max_examples=n_examples(200))
 @given(loop_cases())
 @example(LoopCase("unstable", num=((1.0, 2.0), (1.0, 0.0)), den=((1.0, 2.0), (1.0, 0.0)), delay_s=0.0, kp=1.0,
                   ki=1.0, lam=1.0))  # the long profile's finding: s^2 + 1 cancels on the axis (no crossover at w = 1)
+@example(LoopCase("unstable", num=((1.0, 2.0), (1.0, 0.0)), den=((1.0, 2.0), (-2e-05, 1.0), (1.0000000001, 0.0)),
+                  delay_s=0.0, kp=1.0, ki=1.0, lam=1.0))  # the rerun (2822a2d): a pole 5e-8 from the zero at j:
+# d log|L| / d log w = 5e4 at the crossover 1.00001, where |L| = 1 - 5.7e-8 (w known to 1.1e-12 relative)
 def test_rotating_by_the_phase_margin_puts_a_pole_on_the_axis(case):
     tally()
     got = _analyse(case)
@@ -112,8 +125,9 @@ def test_rotating_by_the_phase_margin_puts_a_pole_on_the_axis(case):
     assert len(m.pm_deg_all) == len(m.gain_crossovers_rad_s)
     for pm, w in zip(m.pm_deg_all, m.gain_crossovers_rad_s):
         lw = complex(L.freqresp(w))
-        assert abs(abs(lw) - 1) <= ON_AXIS_TOL, (case, w, lw)
-        assert abs(1 + complex(math.cos(math.radians(pm)), -math.sin(math.radians(pm))) * lw) <= ON_AXIS_TOL, (case, pm, w)
+        tol = ON_AXIS_TOL + W_REL_TOL * _log_slope(L, w)  # a steep crossing: |L| there is known as well as w is
+        assert abs(abs(lw) - 1) <= tol, (case, w, lw, tol)
+        assert abs(1 + complex(math.cos(math.radians(pm)), -math.sin(math.radians(pm))) * lw) <= tol, (case, pm, w)
     if not m.gain_crossovers_rad_s or not L.is_strictly_proper:
         return
     try:
@@ -199,7 +213,8 @@ def test_a_dense_grid_finds_the_reported_crossings_and_no_others(case):
     # (s^2 + 2 s + 2)) under 9 + 1/s, found by the long profile): either way it must be one, |L| = 1 or arg L = -180
     for x in _match(rep_gc, wgc):
         lw = complex(L.freqresp(x))
-        assert abs(math.log(abs(lw))) <= ON_AXIS_TOL, ("reported gain crossover is none", case, x, lw)
+        assert abs(math.log(abs(lw))) <= ON_AXIS_TOL + W_REL_TOL * _log_slope(L, x), (
+            "reported gain crossover is none", case, x, lw)
     for x in _match(rep_pc, wpc):
         lw = complex(L.freqresp(x))
         assert abs(lw.imag) <= ON_AXIS_TOL * abs(lw) and lw.real < 0, ("reported phase crossover is none", case, x, lw)
