@@ -181,7 +181,12 @@ def phase_crossovers_delay_free(n0: QuasiPolynomial, d0: QuasiPolynomial, notes:
     """
     if needs_cells(n0, d0, what="phase crossovers"):  # high degree: certified local Taylor cells
         w, far = cell_phase_crossovers(n0, d0, LOG_W_MAX)
-        return _representable(np.concatenate([np.log(w), far]), "phase crossover(s)", notes if notes is not None else [])
+        x = np.concatenate([np.log(w), far])
+        at_axis = np.concatenate([axis_roots(d0), axis_roots(n0) if not n0.is_zero else []])
+        if at_axis.size and x.size:  # the cells see Im(N conj D) = 0 at a pole (or zero) of L on the axis too:
+            # not a crossover (a GM of 8e-17 at the pole of (s^2 + 1)(s^2 - 1.008 s - 0.505), the long profile's)
+            x = x[np.min(np.abs(x[:, None] - np.log(at_axis)[None, :]), axis=1) > 1e-9]
+        return _representable(x, "phase crossover(s)", notes if notes is not None else [])
     m0, w_zero = deflate_axis_roots(n0) if not n0.is_zero else (n0, [])
     p0, w_pole = deflate_axis_roots(d0)
     w_fac = np.array(w_zero + w_pole)

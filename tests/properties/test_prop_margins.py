@@ -189,6 +189,9 @@ def _match(found, reported, rel=1e-7):
 @given(loop_cases())
 @example(LoopCase("rational", num=((31.622776601683793, 3.0), (126.49110640673517, 1.0)),
                   den=((1.0, 3.0), (3.0, 2.0), (4.0, 1.0), (2.0, 0.0)), delay_s=0.0, kp=9.0, ki=1.0, lam=1.0))
+@example(LoopCase("unstable", num=((-1.0, 0.0),), den=((1.0, 4.0), (-1.0078125, 3.0), (0.4950971876000001, 2.0),
+                  (-1.0077923438507814, 1.0), (-0.5048727148942382, 0.0)), delay_s=0.0, kp=1.0, ki=1.0, lam=1.0))
+# the rerun (2822a2d): degree 5, the cells' phase crossovers listed the axis pole at 0.99999 (GM 8e-17)
 def test_a_dense_grid_finds_the_reported_crossings_and_no_others(case):
     tally()
     got = _analyse(case)
