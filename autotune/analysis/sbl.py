@@ -501,6 +501,22 @@ def _polyline(c: BoundaryCurve, kp_range, ki_range, kp=None, ki=None) -> tuple[n
     return kp, ki
 
 
+def _with_origin_end(plant: FractionalTF, lam: float, tester: Tester, c: BoundaryCurve, kp, ki):
+    """The drawn complex-root curve with its w -> 0 end point first, when G(0) is finite and nonzero: there the
+    curve tends to ``(Re m + Im m cot(lam pi/2), 0)``, m = -1/(T G(0)), slowly for a small lam (0.25/(s^2 + 0.5
+    s^0.25 + 0.5), lam = 0.125: a gap left there at 1e-4 rad/s let a stable cell absorb an unstable one)."""
+    try:
+        a, g0 = origin_asymptote(plant)
+    except (AnalysisError, ModelError):
+        return kp, ki
+    if a != 0.0 or not 0.0 < lam < 2.0 or c.w_rad_s[0] <= 0.0:
+        return kp, ki
+    kp0, ki0 = _boundary_from_response(np.array([complex(g0)]), np.array([0.0]), lam, tester)
+    if not (np.isfinite(kp0[0]) and np.isfinite(ki0[0])):
+        return kp, ki
+    return np.concatenate([kp0, kp]), np.concatenate([ki0, ki])
+
+
 def _resolution(resolution) -> int:
     """The raster side, checked against MIN/MAX_RESOLUTION before anything is allocated."""
     n = resolution
@@ -544,10 +560,12 @@ def stability_region(
                    for t in testers)
     polylines = []
     steps = 0
-    for _, cs in curves:
+    for tester_, cs in curves:
         for c in cs:
             pieces = _split_at_poles(plant, c, (k0, k1), (i0, i1)) if c.kind == "complex-root" else (None, None)
             kp, ki = _polyline(c, (k0, k1), (i0, i1), *pieces)
+            if c.kind == "complex-root" and c.w_rad_s.size:
+                kp, ki = _with_origin_end(plant, lam, tester_, c, kp, ki)
             u, v = (kp - k0) / (k1 - k0) * (n - 1), (ki - i0) / (i1 - i0) * (n - 1)
             polylines.append((u, v))
             steps += raster_steps(u, v, n)

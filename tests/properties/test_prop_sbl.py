@@ -143,3 +143,21 @@ def test_boundary_point_decided_by_a_rounding_level_coefficient_regression():
     except (AnalysisError, ModelError):
         return  # "too close to marginal to decide" is honest here
     assert not v.stable, v
+
+
+def test_small_lam_curve_end_closes_the_cells_regression():
+    """0.25/(s^2 + 0.5 s^0.25 + 0.5) under Kp + Ki/s^0.125 (the rerun's case, 2822a2d): the complex-root curve
+    tends to its w -> 0 end (-2, 0) only like w^0.375, so it stopped short of it at the lowest sample, and
+    the gap joined the region of (-4.32, 0.22) (2 RHP poles) to the stable cell of (3.14, 1.51). The end point
+    is drawn now: every deep pixel of every cell has its cell's count (every fifth checked)."""
+    case = LoopCase("fo_noncommensurate", num=((0.25, 0.0),), den=((1.0, 2.0), (0.5, 0.25), (0.5, 0.0)),
+                    delay_s=0.0, kp=5.0, ki=1.0, lam=0.125)
+    region = stability_region(case.plant, case.lam, (-5.0, 15.0), (-1.0, 3.0), resolution=60)
+    depth = ndimage.distance_transform_edt(np.pad(region.labels >= 0, 1))[1:-1, 1:-1]
+    deep = np.argwhere(depth >= 3)
+    kp_axis, ki_axis = np.linspace(*region.kp_range, 60), np.linspace(*region.ki_range, 60)
+    assert len(deep) > 40
+    for r, c in deep[::5]:  # every fifth deep pixel (the case's (-4.32, 0.22) among them)
+        cell = region.cells[region.labels[r, c]]
+        v = closed_loop_stability(loop(FOPID(float(kp_axis[c]), float(ki_axis[r]), case.lam), case.plant))
+        assert v.rhp_poles == cell.rhp_poles, ((kp_axis[c], ki_axis[r]), cell, v)
