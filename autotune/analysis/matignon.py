@@ -14,7 +14,7 @@ from fractions import Fraction
 import numpy as np
 
 from autotune.analysis.frequency import needs_cells
-from autotune.errors import AnalysisError
+from autotune.errors import AnalysisError, ModelError
 from autotune.models.quasipolynomial import QuasiPolynomial
 
 
@@ -51,6 +51,8 @@ def commensurate_m(orders, max_denominator: int = 100) -> int | None:
 
 def matignon(q: QuasiPolynomial, max_denominator: int = 100, max_degree: int = 400) -> MatignonResult:
     """Matignon's stability test for a delay-free, commensurate Q (raises if not applicable)."""
+    if q.is_zero:  # (1 + L = 0 identically: C = -1 on G = 1; was an OverflowError from the degree -inf)
+        raise ModelError("Matignon's test: the characteristic function is identically zero")
     if q.has_delay:
         raise AnalysisError("Matignon's test does not apply with dead time")
     if needs_cells(q, what="Matignon's test"):  # np.roots of a multiplied-out root cluster: not determined

@@ -72,6 +72,10 @@ def _cancels_at_origin(case) -> bool:
 @settings(max_examples=n_examples(200))
 @given(loop_cases(kinds=("fo_commensurate", "rational", "unstable", "integrator"), kp_range=(-2.0, 20.0),
                   ki_range=(-1.0, 20.0)))
+@example(LoopCase("rational", num=((1.0, 1.0), (1.0, 0.0)), den=((1.0, 1.0), (1.0, 0.0)), delay_s=0.0, kp=-1.0,
+                  ki=0.0, lam=1.0))  # the rerun (2822a2d): 1 + L = 0 identically (Matignon raised OverflowError)
+@example(LoopCase("rational", num=((1.0, 1.0),), den=((1.0, 1.0), (1.0, 0.0)), delay_s=0.0, kp=-1.0, ki=0.0,
+                  lam=1.0))  # and an ill-posed loop, 1 + L(inf) = 0
 def test_stability_equals_matignon_on_commensurate_loops(case):
     tally()
     L = case.loop
@@ -88,8 +92,9 @@ def test_stability_equals_matignon_on_commensurate_loops(case):
     v = _verdict(L)
     if v is None:
         return
+    ill_posed = q.degree < max(L.num.degree, L.den.degree)  # 1 + L(inf) = 0: a closed-loop pole at infinity
     assert v.rhp_poles == r.rhp_poles, (case, v, r.rhp_poles, r.m)
-    assert v.stable == r.stable, (case, v, r.stable)
+    assert v.stable == (r.stable and not ill_posed), (case, v, r.stable)
 
 
 @settings(max_examples=n_examples(200))
