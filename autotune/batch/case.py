@@ -193,13 +193,14 @@ def _setpoint_from_y(problem: Problem, c: FOPID, cache: dict, with_u: bool) -> N
 
     from autotune.analysis.metrics import metric_step_s, response_metrics
     from autotune.analysis.timeresp import reference_response
-    from autotune.evaluation import _CERTIFY_DT_S
+    from autotune.evaluation import _CERTIFY_DT_S, _peak_resampled
 
     g, horizon = problem.plant, problem.horizon_s
     try:
         resp = reference_response(g, c, "setpoint", horizon, metric_step_s(g, c, horizon, _CERTIFY_DT_S),
                                   signals=("y", "u") if with_u else ("y",))
-        cache["setpoint"] = response_metrics(dataclasses.replace(resp, e=resp.r - resp.y))
+        resp = dataclasses.replace(resp, e=resp.r - resp.y)
+        cache["setpoint"] = _peak_resampled(g, c, horizon, resp, response_metrics(resp))  # as the certificate
     except AnalysisError:  # metric_value tries again its own way and says why a metric is NaN
         return
 
@@ -232,7 +233,8 @@ def row_metrics(problem: Problem, c: FOPID, ev=None) -> tuple[dict, str, list[st
             notes.append(f"{m}: {' '.join(str(exc).split())}")
     steps = "; ".join(f"{w}: {cache[w].method}" for w in ("setpoint", "load") if w in cache)
     method = (f"certify: margins {ev.margins.method}, ISE by Parseval over 0..inf, time-domain metrics over "
-              f"0..{problem.horizon_s:g} s sampled every <= 2 ms (settling time to the sample)"
+              f"0..{problem.horizon_s:g} s sampled every <= 2 ms (the overshoot peak re-sampled 16x finer; settling "
+              "time to the sample)"
               + (f"; {steps}" if steps else ""))
     return values, method, notes
 

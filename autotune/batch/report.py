@@ -189,7 +189,7 @@ def write_report(out_dir: Path, study, df) -> Path:
         + ", ".join(f"{v} {k}" for k, v in sorted(status.items())) + ".", "",
         "Every number is the certificate's (`evaluate(problem, c, \"certify\")` on the case's own plant): exact "
         "margins and Ms, ISE by Parseval over 0..inf, the other time-domain metrics from the reference response "
-        f"over 0..{problem.horizon_s:g} s sampled every <= 2 ms (each row's `method` column says how it was made).", "",
+        f"over 0..{problem.horizon_s:g} s sampled every <= 2 ms, the overshoot peak re-sampled 16x finer (each row's `method` column says how it was made).", "",
         "## Findings", "",
     ] + _findings(sdf, df) + [
         "## Summary", "",
