@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	MPLBACKEND=Agg $(VENV)/bin/autotune demo --out results/demo
 	@echo ""
-	@echo "The main job: studies/dc_motor_20pct.toml (64 perturbed motors + the nominal one, 5 strategies, 2 workers;"
+	@echo "The main job: studies/dc_motor_20pct.toml (64 perturbed motors + the nominal one, 6 strategies, 2 workers;"
 	@echo "a re-run resumes from results/dc_motor_20pct/results.sqlite)"
 	MPLBACKEND=Agg $(VENV)/bin/autotune batch studies/dc_motor_20pct.toml --out results/dc_motor_20pct --jobs 2
 
