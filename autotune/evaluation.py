@@ -112,7 +112,7 @@ def metric_value(name: str, problem: Problem, c: FOPID, m: Margins, cache: dict,
             wanted = _signals_needed(names or (name,), which)
             try:
                 resp = reference_response(g, c, which, problem.horizon_s,
-                                          metric_step_s(g, c, problem.horizon_s, _CERTIFY_DT_S),
+                                          certify_step_s(g, c, problem.horizon_s),
                                           signals=wanted or ("y", "e", "u"))
             except AnalysisError:  # e.g. a Kd term the reference mode cannot take: the fine stepping mode
                 resp = simulate(g, c, which, problem.horizon_s,
@@ -126,31 +126,57 @@ def metric_value(name: str, problem: Problem, c: FOPID, m: Margins, cache: dict,
     return getattr(rm, name.rsplit("_", 1)[0])
 
 
+def certify_step_s(g, c: FOPID, horizon_s: float) -> float:
+    """The certificate's reference grid step: :func:`metric_step_s`'s, shortened so that the dead time is a whole
+    number of steps. u and e have kinks at its multiples, where the peak of |u| can sit (u = Kp + Ki t until y
+    moves at t = tau): between samples it was missed by ~Ki dt/4, 2.0004 certified as <= 2 on 2.05 e^-0.3125s /
+    (s + 3.17) under a FO-PI (found by the tune property in CI)."""
+    dt = metric_step_s(g, c, horizon_s, _CERTIFY_DT_S)
+    try:
+        tau = g.delay_s
+    except AutotuneError:  # several dead times: no one grid holds every kink
+        return dt
+    return tau / math.ceil(tau / dt - 1e-9) if tau > dt else dt
+
+
 #: the certificate re-samples the reference this much finer up to just past its sampled overshoot peak
 PEAK_RESAMPLING = 16
 _PEAK_SAMPLES_MAX = 8_000
 
 
 def _peak_resampled(g, c: FOPID, horizon_s: float, resp, rm):
-    """The certificate's overshoot from the reference re-sampled PEAK_RESAMPLING times finer (at most
-    _PEAK_SAMPLES_MAX samples) up to just past the sampled peak of y: between samples the peak of a fast loop is
+    """The certificate's overshoot and peak |u| from the reference re-sampled PEAK_RESAMPLING times finer (at most
+    _PEAK_SAMPLES_MAX samples) up to just past each sampled peak: between samples the peak of a fast loop is
     higher (3.0114 % against 3 % sampled at 2 ms on 10/(s + 4) e^-0.01s under a FO-PI, the long profile's
     case; the sampled maximum's error falls as dt^2, 256x here; the parabola through the finest peak's
-    neighbours takes it further)."""
-    if resp.input != "setpoint" or not rm.overshoot_pct > 0 or resp.t_s.size < 3:
-        return rm
+    neighbours takes it further), and a kink of u at the dead time (on the grid: :func:`certify_step_s`) is
+    over-estimated by the parabola 16x less."""
     from autotune.analysis.timeresp import reference_response
 
-    t, y = resp.t_s, resp.y
-    i = int(np.nanargmax(y))
-    if i == t.size - 1:  # still rising at the horizon: no peak between samples to find
+    t = resp.t_s
+    if t.size < 3:
         return rm
     dt = float(t[1] - t[0])
-    t_end = min(float(t[min(i + 2, t.size - 1)]), horizon_s)
-    fine = reference_response(g, c, "setpoint", t_end, max(dt / PEAK_RESAMPLING, t_end / _PEAK_SAMPLES_MAX),
-                              signals=("y",))
-    peak = max(peak_abs(np.clip(fine.y, 0.0, None)), float(y[i]))  # the finer samples' peak, parabola-refined
-    return dataclasses.replace(rm, overshoot_pct=max(0.0, 100.0 * (peak - 1.0)))
+    out = {}
+    for name, x, wanted in (("y", resp.y, resp.input == "setpoint" and rm.overshoot_pct > 0),
+                            ("u", resp.u, bool(np.isfinite(resp.u).all()))):
+        if not wanted:
+            continue
+        ax = np.clip(x, 0.0, None) if name == "y" else np.abs(x)
+        i = int(np.nanargmax(ax))
+        if i == t.size - 1:  # still rising at the horizon: no peak between samples to find
+            continue
+        t_end = min(float(t[min(i + 2, t.size - 1)]), horizon_s)
+        fine = reference_response(g, c, resp.input, t_end, max(dt / PEAK_RESAMPLING, t_end / _PEAK_SAMPLES_MAX),
+                                  signals=(name,))
+        fx = getattr(fine, name)
+        peak = peak_abs(np.clip(fx, 0.0, None) if name == "y" else fx)  # the finer samples' peak, parabola-refined
+        out[name] = max(peak, float(ax[i])) if name == "y" else peak
+    if "y" in out:
+        rm = dataclasses.replace(rm, overshoot_pct=max(0.0, 100.0 * (out["y"] - 1.0)))
+    if "u" in out:
+        rm = dataclasses.replace(rm, u_peak=out["u"])
+    return rm
 
 
 @blas_single_threaded

@@ -191,13 +191,13 @@ def _setpoint_from_y(problem: Problem, c: FOPID, cache: dict, with_u: bool) -> N
     the reference mode cannot take the loop the cache stays empty and metric_value uses its own fallback."""
     import dataclasses
 
-    from autotune.analysis.metrics import metric_step_s, response_metrics
+    from autotune.analysis.metrics import response_metrics
     from autotune.analysis.timeresp import reference_response
-    from autotune.evaluation import _CERTIFY_DT_S, _peak_resampled
+    from autotune.evaluation import _peak_resampled, certify_step_s
 
     g, horizon = problem.plant, problem.horizon_s
     try:
-        resp = reference_response(g, c, "setpoint", horizon, metric_step_s(g, c, horizon, _CERTIFY_DT_S),
+        resp = reference_response(g, c, "setpoint", horizon, certify_step_s(g, c, horizon),
                                   signals=("y", "u") if with_u else ("y",))
         resp = dataclasses.replace(resp, e=resp.r - resp.y)
         cache["setpoint"] = _peak_resampled(g, c, horizon, resp, response_metrics(resp))  # as the certificate
