@@ -109,12 +109,17 @@ def test_old_dense_peak_under_reports_where_the_new_one_does_not():
 
 def test_small_lam_falls_back_to_the_dense_reference_with_the_same_certificate():
     """lam = 0.05: the ray grid would need x below 1e-64 (refused, checked before the work); the certificate
-    then takes the dense reference's peak, as before."""
+    then takes the dense reference's peak, re-sampled 16x finer up to just past it (evaluation._peak_resampled:
+    the parabola through the 2 ms samples was 2.7e-5 high here)."""
     c = FOPID(1.0, 3.0, 0.05)
     assert refpeak.reference_peak(G_SEED, c, "setpoint", 20.0) is None
     ev = evaluate(SEED, c, "certify")
     dense = reference_response(G_SEED, c, "setpoint", 20.0, 2e-3, signals=("u",))
-    assert ev.values["u_peak_setpoint"] == peak_abs(dense.u)
+    i = int(np.argmax(np.abs(dense.u)))
+    t_end = float(dense.t_s[i + 2])
+    fine = reference_response(G_SEED, c, "setpoint", t_end, max(2e-3 / 16, t_end / 8000), signals=("u",))
+    assert ev.values["u_peak_setpoint"] == peak_abs(fine.u)
+    assert abs(peak_abs(fine.u) - peak_abs(dense.u)) <= 1e-4 * peak_abs(dense.u)
 
 
 def test_dead_time_falls_back_to_the_dense_reference():
