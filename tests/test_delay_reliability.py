@@ -17,6 +17,8 @@ import time
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st_
 from scipy.optimize import brentq
 from scipy.special import lambertw
 
@@ -26,6 +28,7 @@ from autotune.analysis.margins import margins
 from autotune.analysis.stability import closed_loop_stability
 from autotune.errors import AnalysisError
 from autotune.models import FractionalTF, QuasiPolynomial, fopi, loop, pi
+from tests.properties._reference import delay_tail_stop
 
 
 def lambert_rhp_count(k_gain: float) -> tuple[int, float]:
@@ -86,7 +89,7 @@ def test_sign_change_refinement_ends_on_adjacent_floats(k_gain, n_cells):
     im = lambda x: np.imag(L.freqresp(x))
     w = p_crossings(1.0, 1.0, np.arange(n_cells))
     grid = np.sort(np.concatenate([w - 0.3, w + 0.3]))  # one crossing of Im L per cell [w - 0.3, w + 0.3]
-    a, b, sa = _sign_change_cells(L, grid, np.empty(0))
+    a, b, sa = _sign_change_cells(im, grid, np.empty(0))
     a, b, sa = a[::2], b[::2], sa[::2]  # the cells around the crossings (the others hold Re L > 0 zeros)
     assert a.size == n_cells and np.all((a < w) & (w < b))
     a0, b0 = a.copy(), b.copy()
@@ -211,3 +214,39 @@ def test_several_delays_beyond_the_grid_cap_is_an_error_not_a_guess():
                        QuasiPolynomial.from_terms([(1, 1), (1, 0)]))
     with pytest.raises(AnalysisError, match="grid points"):
         closed_loop_stability(two)
+
+
+def third_order_crossing(t_s: float, tau_s: float, k: int) -> float:
+    """w > 0 with ``3 atan(T w) + tau w = k pi``: where ``e^{-s tau}/(T s + 1)^3`` is real, ``(-1)^k`` signed."""
+    f = lambda w: 3 * math.atan(t_s * w) + tau_s * w - k * math.pi
+    return brentq(f, 0.0, k * math.pi / tau_s + 1.0, xtol=1e-15, rtol=8.9e-16)
+
+
+@settings(max_examples=60, deadline=None)
+@given(k_gain=st_.floats(1.0, 100.0), t_s=st_.floats(0.1, 2.0), tau_s=st_.floats(0.2, 3.0),
+       m=st_.integers(0, 2), log_gap=st_.floats(-7.0, -2.0), below=st_.booleans())
+def test_a_phase_crossover_beside_an_axis_zero_is_listed(k_gain, t_s, tau_s, m, log_gap, below):
+    """``L = K (s^2 + w0^2) e^{-s tau}/(T s + 1)^3``: the factor is the real ``w0^2 - w^2`` on the axis, so L
+    is real where ``e^{-s tau}/(T s + 1)^3`` is (closed form, brentq) and the zero at w0 only scales it. With
+    w0 a relative 1e-7 .. 1e-2 above the crossing w_c (k = 2 m + 1, factor > 0) w_c is a phase crossover with
+    ``|L| = K (w0^2 - w_c^2)/(1 + T^2 w_c^2)^1.5`` (listed when below the stated listing end); with w0 as far
+    below (factor < 0, L > 0 there) it is none. The zero's sign flip of Im L shared a grid cell with the crossing and the two
+    cancelled: the crossing was missed (the long profile's 1.7394 rad/s beside a zero at 1.75)."""
+    tau_s = round(tau_s, 12)  # as a Term stores it (orders and delays to 12 decimals)
+    w_c = third_order_crossing(t_s, tau_s, 2 * m + 1)
+    gap = 10.0 ** log_gap
+    w0 = w_c * (1 - gap if below else 1 + gap)
+    num = QuasiPolynomial.from_terms([(k_gain, 2), (k_gain * w0**2, 0)])
+    den = QuasiPolynomial.from_terms([(t_s**3, 3), (3 * t_s**2, 2), (3 * t_s, 1), (1.0, 0)])
+    L = FractionalTF(num.shift(delay_s=tau_s), den)
+    m_ = margins(L, sensitivity=False)
+    wpc = np.array(m_.phase_crossovers_rad_s)
+    near = wpc[np.abs(wpc - w_c) <= 2 * gap * w_c]
+    assume(w_c < 0.99 * delay_tail_stop(m_.notes))
+    if below:
+        assert near.size == 0, (w_c, w0, m_.phase_crossovers_rad_s)
+        return
+    assert near.size == 1 and near[0] == pytest.approx(w_c, rel=1e-12, abs=0), (w_c, w0, m_.phase_crossovers_rad_s)
+    mag = k_gain * (w0**2 - w_c**2) / (1 + (t_s * w_c) ** 2) ** 1.5
+    gm = m_.gm_abs_all[int(np.argmin(np.abs(wpc - w_c)))]
+    assert gm == pytest.approx(1.0 / mag, rel=1e-6)

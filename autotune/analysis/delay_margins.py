@@ -103,11 +103,11 @@ def _slow_frequencies(n0: QuasiPolynomial, d0: QuasiPolynomial, delay_s: float, 
     return w_p, w_m
 
 
-def _sign_change_cells(loop: FractionalTF, grid: np.ndarray, poles_w: np.ndarray):
-    """``(a, b, signbit(Im L(a)))`` of the cells of ``grid`` where ``Im L`` changes sign; cells across an
-    axis pole of L are skipped."""
+def _sign_change_cells(im_fn, grid: np.ndarray, poles_w: np.ndarray):
+    """``(a, b, signbit(f(a)))`` of the cells of ``grid`` where ``f = im_fn`` (Im L, or Im of the sweep of
+    :func:`im_sweep`) changes sign; cells across an axis pole ``poles_w`` are skipped."""
     with np.errstate(over="ignore", invalid="ignore"):
-        im = np.imag(loop.freqresp(grid))
+        im = im_fn(grid)
     across = np.zeros(grid.size - 1, bool)
     for wp in poles_w:
         across |= (grid[:-1] < wp) & (grid[1:] > wp)
@@ -155,9 +155,31 @@ def refine_sign_changes(f, a: np.ndarray, b: np.ndarray, sa: np.ndarray) -> np.n
     return 0.5 * (a + b)
 
 
-def _im_loop(loop: FractionalTF):
-    """``w -> Im L(jw)``, vectorised."""
-    return lambda w: np.imag(loop.freqresp(w))
+def im_sweep(loop: FractionalTF, n0: QuasiPolynomial, d0: QuasiPolynomial, tau: float, poles_w: np.ndarray):
+    """``(f, poles_left)``: ``f(w)`` has the sign changes of ``Im L(jw)`` at its phase crossovers and only
+    there, ``poles_left`` the axis poles across which ``f`` still changes sign without a zero.
+
+    A factor ``s^2 + w0^2`` of N0 or D0 is the real number ``w0^2 - w^2`` on the axis: it flips the sign of
+    ``Im L`` at w0 without a crossing (L = 0 or inf there), so a crossing beside it shares a grid cell with
+    the flip and the two cancel (the crossing at 1.7394 rad/s of (-s^2 - 3.0625) e^{-1.546875 s}/(s^3 + 5.5 s^2
+    + 6.5625 s + 2.25) under 1.25 + 2.5/s, 0.6 % below its axis zero, was missed). ``f`` is ``Im`` of
+    ``M0/P0 e^{-s tau}``, the loop with those factors divided out (:func:`deflate_axis_roots`): the same
+    zeros of Im off the axis roots, no flips, and the phase the delay grid's spacing argument is about.
+    Axis roots that are no such factor (fractional-order coincidences) stay, and cells across their poles
+    are skipped."""
+    from autotune.analysis.axis_factors import deflate_axis_roots
+
+    m0, w_zero = deflate_axis_roots(n0) if not n0.is_zero else (n0, [])
+    p0, w_pole = deflate_axis_roots(d0)
+    if not w_zero and not w_pole:
+        return (lambda w: np.imag(loop.freqresp(w))), poles_w
+    left = np.array([w for w in poles_w if not any(abs(w - v) <= 1e-9 * max(v, 1.0) for v in w_pole)], dtype=float)
+
+    def f(w):
+        w = np.asarray(w, dtype=float)
+        with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+            return np.imag(m0.at_jw(w) * np.exp(-1j * w * tau) / p0.at_jw(w))
+    return f, left
 
 
 def _crossings_kept(loop: FractionalTF, w: np.ndarray, n0, d0) -> np.ndarray:
@@ -170,11 +192,12 @@ def _crossings_kept(loop: FractionalTF, w: np.ndarray, n0, d0) -> np.ndarray:
     return w[keep]
 
 
-def _grid_crossings(loop: FractionalTF, grid: np.ndarray, poles_w: np.ndarray, n0, d0) -> np.ndarray:
-    """Zeros of ``Im L`` with ``Re L <= 0`` at the sign changes of ``Im L`` on ``grid``, refined to the last
-    bit (:func:`refine_sign_changes`); cells across an axis pole of L are skipped."""
-    a, b, sa = _sign_change_cells(loop, grid, poles_w)
-    return _crossings_kept(loop, refine_sign_changes(_im_loop(loop), a, b, sa), n0, d0)
+def _grid_crossings(loop: FractionalTF, sweep, grid: np.ndarray, n0, d0) -> np.ndarray:
+    """Zeros of ``Im L`` with ``Re L <= 0`` at the sign changes of the sweep ``(f, poles_left)`` of
+    :func:`im_sweep` on ``grid``, refined to the last bit (:func:`refine_sign_changes`)."""
+    f, poles_left = sweep
+    a, b, sa = _sign_change_cells(f, grid, poles_left)
+    return _crossings_kept(loop, refine_sign_changes(f, a, b, sa), n0, d0)
 
 
 def phase_crossovers_delayed(loop: FractionalTF, n0, d0, delay_s: float, w_lo: float,
@@ -189,8 +212,9 @@ def phase_crossovers_delayed(loop: FractionalTF, n0, d0, delay_s: float, w_lo: f
     the delay-free increments exact) and said in ``notes``; when ``w_cut >= w_m`` (|L| decreasing)
     their |L| is below ``|L(w_cut)|``, so the only ones that can hold a GM are the two beside the last
     gain crossover, which are found and listed; the tail gain returned is then ``|L(w_cut)|``.
-    Past ``w_m`` not proved: an AnalysisError. ``Im L`` changes sign through an axis pole of L
-    (``poles_w``) without a zero: the cell across it is skipped.
+    Past ``w_m`` not proved: an AnalysisError. ``Im L`` changes sign through an axis pole or zero of L
+    without a crossing: the grid sweeps :func:`im_sweep` (their factors ``s^2 + w0^2`` divided out), and
+    the cell across a pole that is no such factor is skipped.
     """
     if poles_w is None:
         poles_w = axis_roots(d0)
@@ -201,6 +225,8 @@ def phase_crossovers_delayed(loop: FractionalTF, n0, d0, delay_s: float, w_lo: f
     w_p, w_m = _slow_frequencies(n0, d0, tau, w_lo)
     h_slow = 0.9 * (2 * math.pi / 3) / tau
     near_poles = np.concatenate([poles_w * (1 - 1e-9), poles_w * (1 + 1e-9)])
+    sweep = im_sweep(loop, n0, d0, tau, poles_w)
+    f, poles_left = sweep
 
     gain, w_start = DELAY_TAIL_GAIN, 0.0
     while True:
@@ -214,16 +240,16 @@ def phase_crossovers_delayed(loop: FractionalTF, n0, d0, delay_s: float, w_lo: f
                                     f"{n_lin:.3g} grid points (work limit {MAX_DELAY_GRID})")
             grid = np.unique(np.concatenate([log_grid(w_lo, lo_end, 80), np.linspace(w_start, lo_end, int(n_lin) + 2),
                                              near_poles]))
-            cells.append(_sign_change_cells(loop, grid[(grid > w_start) & (grid <= lo_end)], poles_w))
+            cells.append(_sign_change_cells(f, grid[(grid > w_start) & (grid <= lo_end)], poles_left))
         truncated = False
         if w_stop > w_p:  # monotone phase: each zero of Im L one sign change of a cell narrower than their gap
             a = max(w_p, w_start)
             room = MAX_DELAY_CROSSINGS + 1  # the cap is on these: every crossing below w_p is listed
             b = min(w_stop, a + room * 4 * math.pi / tau + h_slow)  # theta falls >= 2 pi per 4 pi/tau: >= room
             grid = np.unique(np.concatenate([np.linspace(a, b, int(math.ceil((b - a) / h_slow)) + 2), near_poles]))
-            cells.append(_sign_change_cells(loop, grid[(grid >= a) & (grid <= b)], poles_w))
+            cells.append(_sign_change_cells(f, grid[(grid >= a) & (grid <= b)], poles_left))
         ca, cb, csa = (np.concatenate(c) for c in zip(*cells)) if cells else (np.empty(0),) * 3
-        w = refine_sign_changes(_im_loop(loop), ca, cb, csa.astype(bool))
+        w = refine_sign_changes(f, ca, cb, csa.astype(bool))
         n_low = cells[0][0].size if lo_end > w_start else 0
         low = _crossings_kept(loop, w[:n_low], n0, d0)
         mono = _crossings_kept(loop, w[n_low:], n0, d0)
@@ -233,7 +259,7 @@ def phase_crossovers_delayed(loop: FractionalTF, n0, d0, delay_s: float, w_lo: f
         roots = np.unique(np.concatenate([low, mono]))
         if truncated:
             listed = np.unique(np.concatenate([low, np.sort(mono)[:MAX_DELAY_CROSSINGS]]))
-            return _truncated(loop, n0, d0, tau, listed, w_stop, w_p, w_m, h_slow, poles_w, wgc, notes)
+            return _truncated(loop, n0, d0, tau, listed, w_stop, w_p, w_m, h_slow, sweep, wgc, notes)
         if roots.size or gain <= DELAY_TAIL_GAIN_MIN:
             if notes is not None:
                 notes.append(f"dead time: phase crossovers listed up to {w_stop:.6g} rad/s; beyond it |L| < {gain:g}")
@@ -246,7 +272,7 @@ def _count_text(n: float) -> str:
     return f"{n:.0f}" if n < 2.0**53 else f"about {n:.6g}"
 
 
-def _truncated(loop, n0, d0, tau, listed, w_stop, w_p, w_m, h_slow, poles_w, wgc, notes):
+def _truncated(loop, n0, d0, tau, listed, w_stop, w_p, w_m, h_slow, sweep, wgc, notes):
     """:func:`phase_crossovers_delayed` past MAX_DELAY_CROSSINGS: count the rest, list the two that matter."""
     w_cut = float(listed[-1])
     if w_cut < max(w_m, w_p):
@@ -261,7 +287,7 @@ def _truncated(loop, n0, d0, tau, listed, w_stop, w_p, w_m, h_slow, poles_w, wgc
     if l_cut > 1 and wgc.size and wgc.max() > w_cut:  # the last gain crossover: the crossings beside it hold the GMs
         w_g = float(wgc.max())
         a, b = max(w_cut, w_g - 4 * math.pi / tau - h_slow), min(w_stop, w_g + 4 * math.pi / tau + h_slow)
-        near = _grid_crossings(loop, np.linspace(a, b, int(math.ceil((b - a) / h_slow)) + 2), poles_w, n0, d0)
+        near = _grid_crossings(loop, sweep, np.linspace(a, b, int(math.ceil((b - a) / h_slow)) + 2), n0, d0)
         near = near[near > w_cut]
         below, above = near[near < w_g], near[near > w_g]
         extra = np.concatenate([below[-1:], above[:1]])

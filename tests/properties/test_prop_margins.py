@@ -192,6 +192,10 @@ def _match(found, reported, rel=1e-7):
 @example(LoopCase("unstable", num=((-1.0, 0.0),), den=((1.0, 4.0), (-1.0078125, 3.0), (0.4950971876000001, 2.0),
                   (-1.0077923438507814, 1.0), (-0.5048727148942382, 0.0)), delay_s=0.0, kp=1.0, ki=1.0, lam=1.0))
 # the rerun (2822a2d): degree 5, the cells' phase crossovers listed the axis pole at 0.99999 (GM 8e-17)
+@example(LoopCase("rational_delay", num=((-1.0, 2.0), (-3.0625, 0.0)), den=((1.0, 3.0), (5.5, 2.0), (6.5625, 1.0),
+                  (2.25, 0.0)), delay_s=1.546875, kp=1.25, ki=2.5, lam=1.0))
+# the rerun (b0cac1a): the crossing at 1.7394 rad/s, 0.6 % below the axis zero at 1.75, shared a grid cell with
+# the zero's sign flip of Im L and was missed
 def test_a_dense_grid_finds_the_reported_crossings_and_no_others(case):
     tally()
     got = _analyse(case)
