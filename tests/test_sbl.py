@@ -4,10 +4,13 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from autotune.analysis.margins import margins
 from autotune.analysis.sbl import MarginSpec, Tester as GainPhaseTester, boundary_curves, complex_root_boundary, stability_region
 from autotune.analysis.stability import closed_loop_stability
+from autotune.errors import AnalysisError
 from autotune.models import FOPID, FractionalTF, fopi, loop, table1_plant
 
 PLANTS = {
@@ -233,3 +236,47 @@ def test_real_root_boundary_is_ki_zero_when_g0_is_finite(name, lam):
     below = closed_loop_stability(loop(FOPID(kp, -1e-4, lam), g)).stable
     above = closed_loop_stability(loop(FOPID(kp, 1e-4, lam), g)).stable
     assert below != above
+
+
+@settings(max_examples=30, deadline=None)
+@given(b=st.floats(0.02, 0.5), c=st.floats(0.1, 2.0), a=st.floats(1.0, 5.0), lam=st.floats(0.3, 0.9))
+def test_boundary_points_near_the_corner_are_not_called_stable(b, c, a, lam):
+    """The SBL's complex-root points of (b s + c)/(s + a) at small w (Kp ~ -a/c, Ki ~ 1e-6): Q = s^lam D +
+    (Kp s^lam + Ki) N cancels its s^lam terms to ~1e-5 of their size, so Q is ill-conditioned and its axis
+    zeros come from the certified cells, which called a zero 1e-11 off the axis (rounding's side) a pole inside
+    or outside: such boundary points were "stable" by turns (the long profile's (0.1 s + 0.5)/(s + 3) at
+    lam = 0.5). Each of the first 60 points has a closed-loop pole on the axis, or is too close to decide."""
+    plant = FractionalTF.from_terms([(b, 1), (c, 0)], [(1.0, 1), (a, 0)])
+    cr = [x for x in boundary_curves(plant, lam) if x.kind == "complex-root"][0]
+    for kp, ki, w in list(zip(cr.kp, cr.ki, cr.w_rad_s))[:60]:
+        g = complex(plant.freqresp(w))
+        assert abs(1 + (kp + ki / (1j * w) ** lam) * g) <= 1e-9 * (1 + abs(kp * g) + abs(ki * g / (1j * w) ** lam))
+        try:
+            v = closed_loop_stability(loop(FOPID(float(kp), float(ki), lam), plant))
+        except AnalysisError:
+            continue
+        assert not v.stable, (kp, ki, w, v)
+
+
+@settings(max_examples=25, deadline=None)
+@given(wp=st.floats(0.5, 4.0), a=st.floats(0.5, 3.0), lam=st.sampled_from([1.0, 0.8, 1.2]),
+       half=st.floats(0.02, 0.3), seed=st.integers(0, 2**16))
+def test_cells_around_the_fast_pass_of_an_axis_pole_have_their_labels(wp, a, lam, half, seed):
+    """G = 1/((s^2 + wp^2)(s + a)): at w = wp the curve -1/G(jw) passes through (0, 0) so fast that its samples
+    beside wp lie far outside a small window around the origin. Clipping those far ends coordinate by coordinate
+    turned the chord across the window (the long profile's s/((s - 1)(s^2 + 9)(s^2 + 4 s + 5)): the boundary drawn
+    0.1 off, a 3-pole cell absorbing 1-pole points); segments are now clipped along themselves. Deep pixels
+    (>= 3 from a boundary) have their cell's closed-loop count."""
+    from scipy import ndimage
+
+    plant = FractionalTF.from_terms([(1.0, 0)], [(1.0, 3), (a, 2), (wp**2, 1), (a * wp**2, 0)])
+    n = 60
+    region = stability_region(plant, lam, (-half, 3 * half), (-half, 3 * half), resolution=n)
+    depth = ndimage.distance_transform_edt(np.pad(region.labels >= 0, 1))[1:-1, 1:-1]
+    deep = np.argwhere(depth >= 3)
+    rng = np.random.default_rng(seed)
+    axis = np.linspace(-half, 3 * half, n)
+    for r, c in deep[rng.choice(len(deep), size=min(12, len(deep)), replace=False)]:
+        cell = region.cells[region.labels[r, c]]
+        v = closed_loop_stability(loop(FOPID(float(axis[c]), float(axis[r]), lam), plant))
+        assert v.rhp_poles == cell.rhp_poles, ((axis[c], axis[r]), cell, v)

@@ -8,7 +8,7 @@ import pytest
 
 from autotune.analysis import few_terms, margins as M
 from autotune.analysis.few_terms import response_at_few
-from autotune.analysis import stability as S
+from autotune.analysis import axis_zeros as AZ, stability as S
 from autotune.models import loop, table1_plant
 from autotune.models.controllers import FOPID
 from autotune.models.fractional_tf import FractionalTF
@@ -29,12 +29,12 @@ def test_small_paths_match_the_broadcast(monkeypatch, c, text):
     if q.has_delay:
         q = L.den
     x = np.linspace(-6.0, 6.0, 7)
-    small_rel, small_ang = S.relative_abs_at_log(q, x), S._angles_at_log(q, x)
+    small_rel, small_ang = AZ.relative_abs_at_log(q, x), S._angles_at_log(q, x)
     w = np.exp(x)
     small_l = response_at_few(L, w)
-    monkeypatch.setattr(S, "SMALL_EVALUATION", 0)
+    monkeypatch.setattr(AZ, "SMALL_EVALUATION", 0)
     monkeypatch.setattr(few_terms, "SMALL_RESPONSE", 0)
-    np.testing.assert_allclose(small_rel, S.relative_abs_at_log(q, x), rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(small_rel, AZ.relative_abs_at_log(q, x), rtol=1e-13, atol=1e-15)
     np.testing.assert_allclose(small_ang, S._angles_at_log(q, x), rtol=0, atol=1e-13)
     np.testing.assert_allclose(small_l, L.freqresp(w), rtol=1e-13)
 
@@ -43,9 +43,9 @@ def test_small_paths_match_the_broadcast(monkeypatch, c, text):
 def test_small_paths_give_the_same_verdict_and_margins(monkeypatch, c, text):
     L = _loop(c, text)
     v, m = S._closed_loop_stability.__wrapped__(L), M.margins(L)
-    monkeypatch.setattr(S, "SMALL_EVALUATION", 0)
+    monkeypatch.setattr(AZ, "SMALL_EVALUATION", 0)
     monkeypatch.setattr(few_terms, "SMALL_RESPONSE", 0)
-    S._axis_roots.cache_clear()  # the axis-root candidates checked again, by the broadcast
+    AZ._axis_roots.cache_clear()  # the axis-root candidates checked again, by the broadcast
     v2, m2 = S._closed_loop_stability.__wrapped__(L), M.margins(L)
     assert (v.stable, v.rhp_poles, v.axis_poles) == (v2.stable, v2.rhp_poles, v2.axis_poles)
     for k in ("gm_abs", "pm_deg", "ms", "delay_margin_s"):

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from autotune.analysis.stability import AXIS_TOL, axis_roots
+from autotune.analysis.axis_zeros import AXIS_TOL, axis_roots
 from autotune.models.quasipolynomial import QuasiPolynomial
 
 

@@ -19,7 +19,8 @@ import numpy as np
 
 from autotune.analysis.expsum import LOG_W_MAX
 from autotune.analysis.frequency import log_grid
-from autotune.analysis.stability import AXIS_TOL, arg_increment, axis_roots, log_tail_start, relative_abs_at_log
+from autotune.analysis.axis_zeros import AXIS_TOL, axis_roots, relative_abs_at_log
+from autotune.analysis.stability import arg_increment, log_tail_start
 from autotune.errors import AnalysisError
 from autotune.models.fractional_tf import FractionalTF
 from autotune.models.quasipolynomial import QuasiPolynomial

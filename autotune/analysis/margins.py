@@ -38,7 +38,7 @@ from autotune.analysis.delay_margins import MAX_DELAY_GRID, _off_axis_singularit
 from autotune.analysis.gain_ranges import format_ranges, gain_ranges, stable_or_undecided
 from autotune.analysis.axis_factors import cancel_common_axis_factors, deflate_axis_roots
 from autotune.analysis.notes import format_w
-from autotune.analysis.stability import AXIS_TOL, axis_roots, relative_abs_at_log
+from autotune.analysis.axis_zeros import AXIS_TOL, axis_roots, relative_abs_at_log
 from autotune.analysis.threads import blas_single_threaded
 from autotune.errors import AnalysisError, ModelError
 from autotune.models.fractional_tf import FractionalTF

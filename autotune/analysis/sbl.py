@@ -28,7 +28,7 @@ from autotune.analysis.brent import brent_root
 from autotune.analysis.few_terms import unit_terms, value_and_log_slope
 from autotune.analysis.frequency import analysis_band
 from autotune.analysis.local_taylor import integer_coefs
-from autotune.analysis.sbl_raster import deepest_pixels, raster_steps, rasterize
+from autotune.analysis.sbl_raster import deepest_pixels, framed_polyline, raster_steps, rasterize
 from autotune.analysis.stability import closed_loop_stability
 from autotune.analysis.threads import blas_single_threaded
 from autotune.errors import AnalysisError, ModelError
@@ -493,14 +493,6 @@ def _split_at_poles(plant, c: BoundaryCurve, kp_range, ki_range) -> tuple[np.nda
     return np.concatenate(xs), np.concatenate(ys)
 
 
-def _polyline(c: BoundaryCurve, kp_range, ki_range, kp=None, ki=None) -> tuple[np.ndarray, np.ndarray]:
-    """Curve points with infinite line ends moved just outside the window (NaN separates pieces)."""
-    (k0, k1), (i0, i1) = kp_range, ki_range
-    kp = np.clip(c.kp if kp is None else kp, k0 - 10 * (k1 - k0), k1 + 10 * (k1 - k0))
-    ki = np.clip(c.ki if ki is None else ki, i0 - 10 * (i1 - i0), i1 + 10 * (i1 - i0))
-    return kp, ki
-
-
 def _with_origin_end(plant: FractionalTF, lam: float, tester: Tester, c: BoundaryCurve, kp, ki):
     """The drawn complex-root curve with its w -> 0 end point first, when G(0) is finite and nonzero: there the
     curve tends to ``(Re m + Im m cot(lam pi/2), 0)``, m = -1/(T G(0)), slowly for a small lam (0.25/(s^2 + 0.5
@@ -563,7 +555,8 @@ def stability_region(
     for tester_, cs in curves:
         for c in cs:
             pieces = _split_at_poles(plant, c, (k0, k1), (i0, i1)) if c.kind == "complex-root" else (None, None)
-            kp, ki = _polyline(c, (k0, k1), (i0, i1), *pieces)
+            kp, ki = framed_polyline(c.kp if pieces[0] is None else pieces[0], c.ki if pieces[1] is None else pieces[1],
+                                     (k0, k1), (i0, i1))
             if c.kind == "complex-root" and c.w_rad_s.size:
                 kp, ki = _with_origin_end(plant, lam, tester_, c, kp, ki)
             u, v = (kp - k0) / (k1 - k0) * (n - 1), (ki - i0) / (i1 - i0) * (n - 1)

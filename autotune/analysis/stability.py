@@ -27,16 +27,17 @@ orders (:mod:`autotune.analysis.matignon`, re-exported here).
 
 from __future__ import annotations
 
-import cmath
 import functools
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from autotune.analysis import axis_zeros as az
+from autotune.analysis.axis_zeros import AXIS_TOL, axis_roots
 from autotune.analysis.expsum import positive_log_roots
 from autotune.analysis.frequency import needs_cells
-from autotune.analysis.local_taylor import arg_change_log, cell_axis_roots, cell_coefs
+from autotune.analysis.local_taylor import arg_change_log, cell_coefs
 from autotune.analysis.structured import value_at
 from autotune.analysis.matignon import MatignonResult, commensurate_m, matignon  # noqa: F401 (re-exported)
 from autotune.analysis.notes import format_w, hidden_mode_note
@@ -45,8 +46,6 @@ from autotune.errors import AnalysisError, ModelError
 from autotune.models.fractional_tf import FractionalTF
 from autotune.models.quasipolynomial import QuasiPolynomial
 
-#: |Q(jw)| below this fraction of the sum of its term magnitudes counts as a root on the axis.
-AXIS_TOL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -94,102 +93,6 @@ class StabilityVerdict:
                 "hidden_origin_order": self.hidden_origin_order}
 
 
-def axis_roots(q: QuasiPolynomial, tol: float = AXIS_TOL) -> np.ndarray:
-    """Every ``w > 0`` (floats, sorted) with ``Q(jw) = 0`` for a delay-free Q, any multiplicity.
-
-    Memoised on ``Q / s^a``, ``a`` the lowest order (margins and stability ask for a loop's ``s^lam D`` alike).
-    """
-    if q.is_zero:
-        raise ModelError("axis_roots: the quasi-polynomial is identically zero")
-    if q.has_delay:
-        raise AnalysisError("axis_roots needs a delay-free quasi-polynomial")
-    if q.lowest_order > 0:  # (jw)^a has no zero at w > 0: Q / s^a has the same ones, and the same content for
-        q = q.shift(order=-q.lowest_order)  # every lam of a loop's s^lam D (one isolation per plant, not per design)
-    return np.array(_axis_roots(q, float(tol)))
-
-
-@functools.lru_cache(maxsize=512)
-def _axis_roots(q: QuasiPolynomial, tol: float) -> tuple[float, ...]:
-    """:func:`axis_roots` as a tuple.
-
-    Candidates are the positive roots of ``R(w)``, the shorter of ``Re Q(jw)`` and ``Im Q(jw)``
-    (not identically 0), and of ``dR/dlog w``: a root of Q of any multiplicity is a root of R
-    of odd multiplicity or of R' of odd multiplicity, so a sign change of one of them. A
-    candidate counts when ``|Q(jw)|`` is below ``tol`` times the sum of its term magnitudes
-    (a factor ``s^2 + w0^2`` multiplied out in floating point is off the axis by rounding only). Bounded work: at most two root
-    isolations (R' only when R has fewer roots than Descartes' bound, the room a root of even
-    multiplicity needs), none when Descartes' rule excludes a root of Re Q or of Im Q.
-    """
-    from autotune.analysis.expsum import LOG_W_MAX, merge, sign_changes
-
-    if needs_cells(q, what="axis roots"):  # high degree: zeros on the axis from certified cells
-        return tuple(float(v) for v in cell_axis_roots(q))
-    (ac, ap), (bc, bp) = q.jw_parts()
-    parts = [merge(ac, ap), merge(bc, bp)]
-    # a root on the axis needs Re Q = Im Q = 0: each part is identically 0 or changes sign
-    if any(len(c) and sign_changes(c) == 0 for c, _ in parts):
-        return ()
-    c, p = min((pt for pt in parts if len(pt[0])), key=lambda pt: len(pt[0]))  # the shorter part
-    x = positive_log_roots(c, p)
-    if x.size < sign_changes(c):  # Descartes leaves room for a root of even multiplicity: R' finds it
-        dc, dp = merge([ck * pk for ck, pk in zip(c, p)], p)
-        if len(dc):
-            x = np.unique(np.concatenate([x, positive_log_roots(dc, dp)]))
-    x = np.sort(x[np.abs(x) < LOG_W_MAX])
-    if x.size == 0:
-        return ()
-    close = np.diff(x) < 1e-6  # a double root of R split by rounding (|Q| ~ sqrt(eps) at each): their midpoint
-    x = np.unique(np.concatenate([x, 0.5 * (x[1:] + x[:-1])[close]]))
-    rel = relative_abs_at_log(q, x)
-    hit = rel <= tol
-    if not hit.any():
-        return ()
-    # a multiple root leaves a band of candidates (|Q| ~ |w - w0|^m): one per cluster, the smallest |Q|
-    # (consecutive candidates are one root when |Q| stays below tol between them too)
-    xs, rs = x[hit], rel[hit]
-    gap_low = relative_abs_at_log(q, 0.5 * (xs[1:] + xs[:-1])) <= tol if xs.size > 1 else np.empty(0, bool)
-    out, start = [], 0
-    for i in range(1, xs.size + 1):
-        if i == xs.size or not gap_low[i - 1]:
-            j = start + int(np.argmin(rs[start:i]))
-            out.append(xs[j])
-            start = i
-    return tuple(float(v) for v in np.exp(np.array(out)))
-
-
-def relative_abs_at_log(q: QuasiPolynomial, x) -> np.ndarray:
-    """``|Q(j e^x)|`` over the sum of its term magnitudes (delay-free Q), scaled: no overflow."""
-    x = np.atleast_1d(np.asarray(x, dtype=float))
-    if x.size * len(q.terms) <= SMALL_EVALUATION:
-        return np.array([abs(v) / t for v, t in (_scaled_sum(_log_terms(q), float(xi)) for xi in x)])
-    coef = np.array([t.coef for t in q.terms])
-    orders = np.array([t.order for t in q.terms])
-    e = np.log(np.abs(coef))[:, None] + orders[:, None] * x[None, :]
-    m = e.max(axis=0)
-    total = np.exp(e - m).sum(axis=0)
-    val = np.abs((np.sign(coef)[:, None] * np.exp(e - m) * np.exp(1j * orders * np.pi / 2)[:, None]).sum(axis=0))
-    return val / total
-
-
-#: evaluations of at most this many (terms x points) are done in plain Python (numpy's per-call cost dominates)
-SMALL_EVALUATION = 64
-
-
-def _log_terms(q: QuasiPolynomial) -> list[tuple[float, float, complex]]:
-    """``(log |c|, order, sign(c) e^{j order pi/2})`` per term of a delay-free Q (the unit as the broadcast forms
-    it: at a root on the axis, e.g. ``1 - w^2`` at w = 1, its phase is the broadcast's, not atan2(0, 0))."""
-    return [(math.log(abs(t.coef)), t.order, math.copysign(1.0, t.coef) * cmath.exp(1j * t.order * math.pi / 2))
-            for t in q.terms]
-
-
-def _scaled_sum(terms, x: float) -> tuple[complex, float]:
-    """``(Q(j e^x), sum |terms|)`` both divided by the largest term magnitude (plain Python, one point)."""
-    e = [la + a * x for la, a, _ in terms]
-    m = max(e)
-    w = [math.exp(v - m) for v in e]
-    return sum(wi * u for wi, (_, _, u) in zip(w, terms)), sum(w)
-
-
 def _wrap(a):
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
@@ -226,9 +129,9 @@ def _direction(order: float, coef: float) -> float:
 def _angles_at_log(q: QuasiPolynomial, x: np.ndarray) -> np.ndarray:
     """``arg Q(j e^x)`` for a delay-free Q, scaled term by term so no w overflows."""
     x = np.asarray(x, dtype=float)
-    if x.size * len(q.terms) <= SMALL_EVALUATION:
-        terms = _log_terms(q)
-        return np.array([math.atan2(v.imag, v.real) for v, _ in (_scaled_sum(terms, float(xi)) for xi in x)])
+    if x.size * len(q.terms) <= az.SMALL_EVALUATION:
+        terms = az.log_terms(q)
+        return np.array([math.atan2(v.imag, v.real) for v, _ in (az.scaled_sum(terms, float(xi)) for xi in x)])
     c = np.array([t.coef for t in q.terms])
     a = np.array([t.order for t in q.terms])
     e = np.log(np.abs(c))[:, None] + a[:, None] * x[None, :]
@@ -252,11 +155,11 @@ def arg_increment(q: QuasiPolynomial, w_from: float = 0.0, w_to: float = math.in
     on_axis = False
     scale_c = np.log(np.abs([t.coef for t in q.terms]))
     orders = np.array([t.order for t in q.terms])
-    if (xa.size + xb.size) * len(q.terms) <= SMALL_EVALUATION:  # plain Python: at each root of one part,
-        terms = _log_terms(q)                                     # the other part against the term magnitudes
+    if (xa.size + xb.size) * len(q.terms) <= az.SMALL_EVALUATION:  # plain Python: at each root of one part,
+        terms = az.log_terms(q)                                     # the other part against the term magnitudes
         for xr, pick in ((xa, lambda z: z.imag), (xb, lambda z: z.real)):
             for xi in xr:
-                v, total = _scaled_sum(terms, float(xi))
+                v, total = az.scaled_sum(terms, float(xi))
                 on_axis |= abs(pick(v)) <= AXIS_TOL * total
         xa_xb = ()
     else:
