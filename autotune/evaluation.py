@@ -119,7 +119,7 @@ def metric_value(name: str, problem: Problem, c: FOPID, m: Margins, cache: dict,
                                 metric_step_s(g, c, problem.horizon_s, _CERTIFY_DT_S / 10), "stepping")
                 cache[which] = response_metrics(resp)
             else:
-                cache[which] = _peak_resampled(g, c, problem.horizon_s, resp, response_metrics(resp))
+                cache[which] = peak_resampled(g, c, problem.horizon_s, resp, response_metrics(resp))
     rm = cache[which]
     if name in ("overshoot_pct", "rise_time_s", "settling_time_s"):
         return getattr(rm, name)
@@ -144,7 +144,7 @@ PEAK_RESAMPLING = 16
 _PEAK_SAMPLES_MAX = 8_000
 
 
-def _peak_resampled(g, c: FOPID, horizon_s: float, resp, rm):
+def peak_resampled(g, c: FOPID, horizon_s: float, resp, rm):
     """The certificate's overshoot and peak |u| from the reference re-sampled PEAK_RESAMPLING times finer (at most
     _PEAK_SAMPLES_MAX samples) up to just past each sampled peak: between samples the peak of a fast loop is
     higher (3.0114 % against 3 % sampled at 2 ms on 10/(s + 4) e^-0.01s under a FO-PI, the long profile's
@@ -157,7 +157,7 @@ def _peak_resampled(g, c: FOPID, horizon_s: float, resp, rm):
     if t.size < 3:
         return rm
     dt = float(t[1] - t[0])
-    out = {}
+    peaks = {}  # signal -> (its sampled peak, the end of the finer window)
     for name, x, wanted in (("y", resp.y, resp.input == "setpoint" and rm.overshoot_pct > 0),
                             ("u", resp.u, bool(np.isfinite(resp.u).all()))):
         if not wanted:
@@ -166,12 +166,17 @@ def _peak_resampled(g, c: FOPID, horizon_s: float, resp, rm):
         i = int(np.nanargmax(ax))
         if i == t.size - 1:  # still rising at the horizon: no peak between samples to find
             continue
-        t_end = min(float(t[min(i + 2, t.size - 1)]), horizon_s)
-        fine = reference_response(g, c, resp.input, t_end, max(dt / PEAK_RESAMPLING, t_end / _PEAK_SAMPLES_MAX),
-                                  signals=(name,))
+        peaks[name] = (float(ax[i]), min(float(t[min(i + 2, t.size - 1)]), horizon_s))
+    if not peaks:
+        return rm
+    t_end = max(e for _, e in peaks.values())  # one finer inversion for both signals
+    fine = reference_response(g, c, resp.input, t_end, max(dt / PEAK_RESAMPLING, t_end / _PEAK_SAMPLES_MAX),
+                              signals=tuple(peaks))
+    out = {}
+    for name, (sampled, _) in peaks.items():
         fx = getattr(fine, name)
         peak = peak_abs(np.clip(fx, 0.0, None) if name == "y" else fx)  # the finer samples' peak, parabola-refined
-        out[name] = max(peak, float(ax[i])) if name == "y" else peak
+        out[name] = max(peak, sampled) if name == "y" else peak
     if "y" in out:
         rm = dataclasses.replace(rm, overshoot_pct=max(0.0, 100.0 * (out["y"] - 1.0)))
     if "u" in out:
@@ -231,9 +236,6 @@ def _reasons(problem: Problem, values: dict, obj: float, g) -> tuple[str, ...]:
     return tuple(out)
 
 
-__all__ = ["Evaluation", "evaluate", "metric_value", "LOOP_METRICS"]
-
-
 def stability_distance(problem: Problem, c: FOPID, stable: bool, curves_by_lam: dict | None = None) -> float:
     """Signed distance of (Kp, Ki) to the stability boundary of lam (+ inside the stable region).
     ``curves_by_lam``: a cache of the sampled curves by lam (a PI's one lam: computed once per tune)."""
@@ -247,3 +249,6 @@ def stability_distance(problem: Problem, c: FOPID, stable: bool, curves_by_lam: 
         curves_by_lam[c.lam] = curves
     d = boundary_distance(curves, problem.plant, c.lam, Tester(), c.kp, c.ki)
     return d if stable else -d
+
+
+__all__ = ["Evaluation", "evaluate", "metric_value", "LOOP_METRICS", "peak_resampled", "stability_distance"]

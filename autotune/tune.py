@@ -17,19 +17,21 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from autotune.analysis.threads import blas_single_threaded
-from autotune.errors import AnalysisError, ModelError
-from autotune.evaluation import Evaluation, evaluate, stability_distance  # noqa: F401 (re-exported)
+from autotune import epigraph
+from autotune.errors import AnalysisError
+from autotune.evaluation import Evaluation
 from autotune.models.controllers import FOPID
 from autotune.problem import DesignSpace, Problem
 from autotune.member_pool import MemberPool
-from autotune.robust import combine, evaluate_set, member_problems
 from autotune.solvers import Options, PlainProblem, SolverResult, Status, get_solver
 from autotune.solvers.multistart import starting_points
+from autotune.plain_form import (BACKOFF, SearchStats, compile_problem,  # noqa: F401 (re-exported)
+                                  evaluate_problem)
 from autotune.tune_starts import (_stable_cell, _stable_point_scan,  # noqa: F401 (tests import it from here)
-                                   design_starts, local_starts, warm_unit_point)
+                                  local_starts, warm_unit_point)
 
-BACKOFF = 1e-4
-
+#: certificates spent on search points that met every constraint, when the solver's answer fails its own
+MAX_EXTRA_CERTIFICATES = 8
 
 def with_family(problem: Problem, family: str | None) -> Problem:
     """The problem with its design space switched to ``family`` ("fopi" or "pi"), same Kp/Ki bounds."""
@@ -45,174 +47,6 @@ def with_family(problem: Problem, family: str | None) -> Problem:
     else:
         raise ValueError(f"family must be 'fopi' or 'pi', got {family!r}")
     return dataclasses.replace(problem, design=design)
-
-
-def _evaluate(problem: Problem, c: FOPID, fidelity: str, pool: MemberPool | None = None):
-    """The problem's plant alone (an Evaluation), or every member of its plant set through ``pool``."""
-    return evaluate(problem, c, fidelity) if problem.plant_set is None else evaluate_set(problem, c, fidelity, pool)
-
-
-def _search_point(problem: Problem, c: FOPID, curves: dict, pool: MemberPool | None):
-    """A search evaluation and the signed distance to the stability boundary (+ inside the stable region);
-    over a plant set the least over its members."""
-    if problem.plant_set is None:
-        ev = evaluate(problem, c, "search")
-        return ev, stability_distance(problem, c, ev.stable, curves)
-    rows = (pool or MemberPool()).evaluate(member_problems(problem), c, "search", distance=True)
-    return combine(problem, c, (e for e, _ in rows), "search"), min(d for _, d in rows)
-
-
-@dataclass
-class SearchStats:
-    """What the search saw, for the tuner's verdicts (filled by the compiled problem's evaluations)."""
-
-    evaluations: int = 0
-    stable: int = 0
-    #: (controller, message) of evaluations whose analysis raised an AnalysisError (infeasible there)
-    errors: list = field(default_factory=list)
-    #: controllers meeting every constraint with objective -inf (the problem is unbounded)
-    unbounded: list = field(default_factory=list)
-    #: (f, u) of the best search point meeting every constraint with a finite objective
-    best: tuple | None = None
-    #: the unit-box point of one design the search found unstable (its certificate is quick and exact)
-    unstable: np.ndarray | None = None
-    #: (f, u) of search points meeting every constraint, the best MAX_FEASIBLE_KEPT: the candidates the tuner
-    #: certifies when the solver's answer fails its certificate (a search metric can be optimistic)
-    feasible: list = field(default_factory=list)
-
-
-#: search points meeting every constraint kept for certification along the way, and certificates spent on them
-MAX_FEASIBLE_KEPT = 64
-MAX_EXTRA_CERTIFICATES = 8
-
-
-def _keep_feasible(stats: SearchStats, f: float, u: np.ndarray) -> None:
-    if stats.best is None or f < stats.best[0]:
-        stats.best = (f, u)
-    kept = stats.feasible
-    if len(kept) < MAX_FEASIBLE_KEPT or f < kept[-1][0]:
-        kept.append((f, u))
-        kept.sort(key=lambda t: t[0])
-        del kept[MAX_FEASIBLE_KEPT:]
-
-
-def compile_problem(problem: Problem, pool: MemberPool | None = None) -> PlainProblem:
-    """The plain form: unit-box variables, f = objective, g = [stability, scaled constraints, finite objective].
-
-    A parameter whose bounds are equal is fixed: it is not a variable of the plain problem (the
-    solver never sees it) and every controller built from a plain point carries its value exactly.
-    A design whose analysis raises an AnalysisError, an unstable one, or one whose objective is not
-    a finite number (ISE = inf without integral action, IAE = NaN) is infeasible in g; its f is
-    above every finite objective seen so far (no fixed cap that a real objective could exceed).
-    """
-    d = problem.design
-    lo_all = np.array([b[1] for b in d.bounds])
-    hi_all = np.array([b[2] for b in d.bounds])
-    free = hi_all > lo_all
-    names = tuple(n for n, f in zip(d.names, free) if f)
-    lo, hi = lo_all[free], hi_all[free]
-    fixed = dict(d.fixed)
-    fixed.update({n: float(a) for n, a, b in d.bounds if not b > a})
-    scales = [max(abs(k.bound), 1.0) for k in problem.constraints]
-    # search-fidelity values differ from the certificate's by up to ~1e-4 relative (peak |u| on a 5 ms grid
-    # against the reference on a 2 ms one): aim inside by BACKOFF of each bound
-    backoff = [BACKOFF * s for s in scales]
-    n_g = 2 + len(scales)
-    cache: dict[bytes, tuple[float, np.ndarray]] = {}
-    curves_by_lam: dict = {}
-    stats = SearchStats()
-    worst = [0.0]  # the largest finite |objective| seen
-
-    def physical(u):
-        """The full parameter vector (``d.names`` order) at unit-box point ``u`` of the free ones."""
-        x = lo_all.copy()
-        x[free] = np.minimum(lo + np.clip(np.asarray(u, dtype=float), 0.0, 1.0) * (hi - lo), hi)
-        return x
-
-    def evaluate_unit(u):
-        key = np.asarray(u, dtype=float).tobytes()
-        if key in cache:
-            return cache[key]
-        c = d.controller(physical(u))
-        stats.evaluations += 1
-        try:
-            ev, dist = _search_point(problem, c, curves_by_lam, pool)
-        except ArithmeticError as exc:  # AnalysisError, or an overflow inside an analysis: infeasible here
-            stats.errors.append((c, str(exc) if isinstance(exc, AnalysisError) else f"{type(exc).__name__}: {exc}"))
-            out = (2.0 * worst[0] + 1.0, np.ones(n_g))
-        else:
-            if not ev.stable:
-                out = (2.0 * worst[0] + 1.0, np.array([-dist] + [1.0] * len(scales) + [1.0]))
-                if stats.unstable is None:
-                    stats.unstable = np.asarray(u, dtype=float).copy()
-            else:
-                stats.stable += 1
-                g = [float(np.clip((gi + b) / s, -1e3, 1e3)) for gi, b, s in zip(ev.g, backoff, scales)]
-                met = all(gi <= 0 for gi in ev.g)
-                if math.isfinite(ev.objective):
-                    f = float(ev.objective)
-                    worst[0] = max(worst[0], abs(f))
-                    out = (f, np.array([-dist] + g + [-1.0]))
-                    if met and dist >= 0:
-                        _keep_feasible(stats, f, np.asarray(u, dtype=float).copy())
-                else:
-                    if ev.objective == -math.inf and met:
-                        stats.unbounded.append(c)
-                    out = (2.0 * worst[0] + 1.0, np.array([-dist] + g + [1.0]))
-        if len(cache) > 256:
-            cache.clear()
-        cache[key] = out
-        return out
-
-    # structured, plain data for formulation-based solvers (casadi, cvxpy): the plant on a
-    # frequency grid, the specification by metric name, and the unit-box mapping
-    n0, d0, _ = problem.plant.split_delay()
-    from autotune.analysis.frequency import analysis_band
-
-    w_lo, w_hi = analysis_band(n0, d0, extra=[1.0])
-    w = np.geomspace(max(w_lo, 1e-4), min(w_hi, 1e6), 600)
-    plant = problem.plant
-    geo: dict = {}
-
-    def geometric_starts() -> list:
-        """Unit-box starts from the SBL's labelled stable cells (:func:`autotune.tune_starts.design_starts`),
-        computed once, best guess first; empty when the geometry gives none."""
-        if "u" not in geo:
-            try:
-                found, why = design_starts(problem)
-            except (AnalysisError, ModelError, ArithmeticError) as exc:
-                found, why = [], [f"no SBL starts: {exc}"]
-            geo["starts"], geo["notes"] = found, why
-            geo["u"] = [np.clip([(getattr(st.controller, n) - a) / (b - a) for n, a, b in zip(names, lo, hi)], 0.0, 1.0)
-                        for st in found]
-        return [u.copy() for u in geo["u"]]
-
-    extras = {
-        "physical": physical,
-        "stats": stats,
-        "starts": geometric_starts,
-        "starts_info": geo,
-        "backoff": backoff,  # per constraint, in its units; the tuner raises one where the certificate disagrees
-        "clear_cache": cache.clear,
-        "pool": pool,  # a plant set's member evaluations (parallel, cached), or None
-        "frequency": {"w_rad_s": w, "G_jw": plant.freqresp(w)},
-        "plant": {"num_terms": tuple((t.coef, t.order, t.delay_s) for t in plant.num.terms),
-                  "den_terms": tuple((t.coef, t.order, t.delay_s) for t in plant.den.terms),
-                  "freqresp": plant.freqresp},
-        "spec": {
-            "names": names, "lo": lo, "hi": hi, "fixed": fixed,
-            "objective_terms": problem.objective_parts(),
-            "constraints": [(k.metric, k.op, k.bound, sc) for k, sc in zip(problem.constraints, scales)],
-            "backoff": BACKOFF,
-        },
-        "g_layout": (["stability: -(signed distance to the SBL boundary)"] + [str(k) for k in problem.constraints]
-                     + ["objective finite: -1 when it is a number, +1 when not (inf, NaN)"]),
-    }
-    return PlainProblem(
-        names=names, lb=np.zeros(len(lo)), ub=np.ones(len(lo)),
-        f=lambda u: evaluate_unit(u)[0], g=lambda u: evaluate_unit(u)[1],
-        n_constraints=n_g, x0=np.full(len(lo), 0.5), extras=extras,
-    )
 
 
 @dataclass(frozen=True)
@@ -265,7 +99,7 @@ class TuningResult:
 
 
 def _certify(problem: Problem, c: FOPID, pool: MemberPool | None = None) -> tuple[Evaluation, tuple[str, ...]]:
-    ev = _evaluate(problem, c, "certify", pool)
+    ev = evaluate_problem(problem, c, "certify", pool)
     active = tuple(str(k) for k, g in zip(problem.constraints, ev.g)
                    if math.isfinite(g) and abs(g) <= 1e-3 * max(abs(k.bound), 1.0))
     return ev, active
@@ -293,7 +127,7 @@ def _bound_analysis(problem: Problem, c: FOPID, ev: Evaluation,
                     continue
                 pushed = dataclasses.replace(c, **{name: b + step})
                 try:
-                    ev2 = _evaluate(problem, pushed, "certify", pool)
+                    ev2 = evaluate_problem(problem, pushed, "certify", pool)
                 except Exception:
                     continue
                 if ev.feasible and ev2.feasible and ev2.objective < ev.objective * (1 - 1e-6):
@@ -348,7 +182,7 @@ def _recalibrate(problem: Problem, plain: PlainProblem, c: FOPID, cert: Evaluati
     if not cert.stable:
         return False
     try:
-        ev = _evaluate(problem, c, "search", plain.extras.get("pool"))
+        ev = evaluate_problem(problem, c, "search", plain.extras.get("pool"))
     except ArithmeticError:
         return False
     backoff, raised = plain.extras["backoff"], []
@@ -408,7 +242,7 @@ def default_options(problem: Problem, seed: int = 0) -> Options:
 @blas_single_threaded
 def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None = None, seed: int = 0,
          starts: int = 1, options: Options | None = None, polish: str | None = None,
-         warm_start=None, pool: MemberPool | None = None, jobs: int = 1) -> TuningResult:
+         warm_start=None, pool: MemberPool | None = None, jobs: int = 1, worst_case: str = "epigraph") -> TuningResult:
     """Minimise the problem's objective under its constraints and certify the answer.
 
     ``starts`` local runs from the best starts the stability boundary locus gives
@@ -431,16 +265,20 @@ def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None =
 
     A plant set's members are evaluated through ``pool`` (:class:`autotune.member_pool.MemberPool`: worker
     processes or a Dask cluster, each member's result cached by content), or a pool of ``jobs`` worker
-    processes made for this call (``jobs`` = 1: in this process, still cached).
+    processes made for this call (``jobs`` = 1: in this process, still cached). ``worst_case``: how a local solver
+    that takes constraints sees ``aggregate = "worst"``: "epigraph" (``min t`` s.t. every member's objective
+    <= t, :mod:`autotune.epigraph`) or "max" (the max over the members as f, as every other solver sees it).
     """
+    if worst_case not in ("epigraph", "max"):
+        raise ValueError(f"worst_case must be 'epigraph' or 'max', got {worst_case!r}")
     if problem.plant_set is None or pool is not None:
-        return _tune(problem, solver, family, seed, starts, options, polish, warm_start, pool)
+        return _tune(problem, solver, family, seed, starts, options, polish, warm_start, pool, worst_case)
     with MemberPool(jobs) as own:
-        return _tune(problem, solver, family, seed, starts, options, polish, warm_start, own)
+        return _tune(problem, solver, family, seed, starts, options, polish, warm_start, own, worst_case)
 
 
 def _tune(problem: Problem, solver: str, family, seed: int, starts: int, options, polish, warm_start,
-          pool: MemberPool | None) -> TuningResult:
+          pool: MemberPool | None, worst_case: str = "epigraph") -> TuningResult:
     t0 = time.perf_counter()
     problem = with_family(problem, family)
     if problem.objective is None:
@@ -450,6 +288,7 @@ def _tune(problem: Problem, solver: str, family, seed: int, starts: int, options
         raise ValueError(f"solver {solver!r}, polish {polish!r}: casadi and cvxpy formulate the nominal plant alone; "
                          "a plant set needs a solver of f and g (nlopt, scipy, multistart)")
     plain = compile_problem(problem, pool)
+    plain.extras["worst_case"] = worst_case
     pool_before = None if pool is None else (pool.evaluations, pool.hits)
     stats: SearchStats = plain.extras["stats"]
     physical = plain.extras["physical"]
@@ -478,7 +317,7 @@ def _tune(problem: Problem, solver: str, family, seed: int, starts: int, options
     def run_from(u0):
         nonlocal nfev
         warm = warm_u is not None and np.array_equal(np.asarray(u0, dtype=float), warm_u)
-        r = s.solve(plain, u0, _scaled_steps(plain, u0, opts, 0.1 if warm else 0.3))
+        r = epigraph.solve(s, plain, u0, _scaled_steps(plain, u0, opts, 0.1 if warm else 0.3))
         nfev += r.nfev
         for _ in range(LOCAL_RESTARTS if "local" in s.capabilities and not polish else 0):
             # a fresh trust region from the answer: COBYLA's linear models stall at a kink of max|S| or of a
@@ -488,7 +327,7 @@ def _tune(problem: Problem, solver: str, family, seed: int, starts: int, options
                 break
             if np.any(plain.g(r.x)[1:-1] >= -1e-5):  # it stopped on a constraint: a KKT point, not a stall
                 break
-            again = s.solve(plain, r.x, _scaled_steps(plain, r.x, opts))
+            again = epigraph.solve(s, plain, r.x, _scaled_steps(plain, r.x, opts))
             nfev += again.nfev
             ok = again.status == Status.SUCCESS and bool(np.all(plain.g(again.x) <= 1e-9))  # the solvers' tolerance
             gained = ok and again.fun < r.fun - 1e-7 * abs(r.fun)
@@ -498,7 +337,7 @@ def _tune(problem: Problem, solver: str, family, seed: int, starts: int, options
                 break
         if polish:
             first = r
-            r = get_solver(polish).solve(plain, r.x, opts)
+            r = epigraph.solve(get_solver(polish), plain, r.x, opts)
             nfev += r.nfev
             notes.append(f"{solver} ended with status {first.status.value} after {first.nfev} evaluations; "
                          f"polished by {polish}")
@@ -558,7 +397,7 @@ def _tune(problem: Problem, solver: str, family, seed: int, starts: int, options
         unbounded.insert(0, c)
     for cu in unbounded:
         try:
-            evu = ev if cu is c else _evaluate(problem, cu, "certify", pool)
+            evu = ev if cu is c else evaluate_problem(problem, cu, "certify", pool)
         except ArithmeticError:
             continue
         if evu.stable and evu.objective == -math.inf and evu.max_violation <= 1e-9:
@@ -590,6 +429,8 @@ def _tune(problem: Problem, solver: str, family, seed: int, starts: int, options
     at, runaway = _bound_analysis(problem, c, ev, pool)
     if runaway:
         notes.append("degenerate: the optimum runs away along a bound; add an effort or bandwidth limit")
+    for used in {epigraph.note(x, plain) for x in [s] + ([get_solver(polish)] if polish else [])} - {None}:
+        notes.append(used)
     if pool_before is not None:
         ran, hits = pool.evaluations - pool_before[0], pool.hits - pool_before[1]
         notes.append(f"plant set: {ran} member evaluations ({pool.stats()['ran_on']}), {hits} more taken from the "

@@ -58,6 +58,7 @@ def run(members: int | None = None, n_verify: int = 256, families=("fopi", "pi")
         first_j, t_first_j = _wall(lambda: tune(problem, family=fam, jobs=jobs))  # and in `jobs` workers
         if first_j.controller != first.controller:
             raise AssertionError(f"{fam}: --jobs {jobs} tuned {first_j.controller}, one process {first.controller}")
+        as_max, t_max = _wall(lambda: tune(problem, family=fam, jobs=jobs, worst_case="max"))  # the max in f
         nom, t_nom = _wall(lambda: tune(nominal, family=fam))
         log(f"  robust {rr.result.controller} ({t_robust:.1f} s with verification), nominal {nom.controller}")
         fam_problem = with_family(nominal, fam)
@@ -85,7 +86,8 @@ def run(members: int | None = None, n_verify: int = 256, families=("fopi", "pi")
         corner = [lab.startswith("corner") for lab in labels]
         out["families"][fam] = {
             "robust": rr, "t_robust": t_robust, "t_tune": t_first, "t_tune_jobs": t_first_j, "first": first,
-            "nominal": nom, "t_nominal": t_nom,
+            "first_j": first_j,
+            "nominal": nom, "t_nominal": t_nom, "as_max": as_max, "t_max": t_max,
             "robust_worst_set": max(e.objective for e in rob_set),
             "robust_worst_verify": max((e.objective for e in rob_ver), default=math.nan),
             "nominal_worst_set": max(e.objective for e in nom_set),
@@ -159,6 +161,14 @@ def table(res: dict) -> str:
     for fam, r in res["families"].items():
         lines.append(f"| {fam} | {n} | {r['t_tune']:.1f} | {r['t_tune_jobs']:.1f} | {r['t_tune'] / r['t_tune_jobs']:.2f}x"
                      f" | {r['t_nominal']:.2f} | {r['t_tune_jobs'] / r['t_nominal']:.1f} |")
+    lines += ["", f"The worst case for the local solver (nlopt:LN_COBYLA): as an epigraph (min t s.t. each member's ISE "
+                  f"<= t; the default) or as the max over the members in f (tune's worst_case=\"max\"), the tune alone "
+                  f"on the 17 members with --jobs {j}:", "",
+              "| family | worst case as | C(s) | certified worst ISE | search evaluations | wall s |",
+              "|---|---|---|---:|---:|---:|"]
+    for fam, r in res["families"].items():
+        for how, t, w in (("epigraph", r["first_j"], r["t_tune_jobs"]), ("max in f", r["as_max"], r["t_max"])):
+            lines.append(f"| {fam} | {how} | {t.controller} | {t.objective:.10g} | {t.evaluations} | {w:.1f} |")
     notes = []
     for fam, r in res["families"].items():
         for note in r["robust"].notes:

@@ -76,7 +76,7 @@ def _per_metric(problem) -> dict:
     from autotune.analysis.stability import closed_loop_stability
     from autotune.evaluation import evaluate, metric_value
     from autotune.models.controllers import loop
-    from autotune.tune import stability_distance
+    from autotune.evaluation import stability_distance
 
     g = problem.plant
     out = {}

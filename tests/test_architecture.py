@@ -49,7 +49,7 @@ def layer_of(name: str) -> str:
         return "problem"
     if len(parts) == 2 and head == "workers":  # how worker processes start: imports nothing from autotune
         return "errors"
-    if len(parts) == 2 and head in ("tune_starts", "robust_tune"):  # where the tuner starts; tuning over a set
+    if len(parts) == 2 and head in ("tune_starts", "robust_tune", "plain_form", "epigraph"):  # starts; sets; the solver's view
         return "tune"
     raise AssertionError(f"{name}: no layer for this module; add it to the layering rule")
 

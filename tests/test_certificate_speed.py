@@ -109,7 +109,7 @@ def test_old_dense_peak_under_reports_where_the_new_one_does_not():
 
 def test_small_lam_falls_back_to_the_dense_reference_with_the_same_certificate():
     """lam = 0.05: the ray grid would need x below 1e-64 (refused, checked before the work); the certificate
-    then takes the dense reference's peak, re-sampled 16x finer up to just past it (evaluation._peak_resampled:
+    then takes the dense reference's peak, re-sampled 16x finer up to just past it (evaluation.peak_resampled:
     the parabola through the 2 ms samples was 2.7e-5 high here)."""
     c = FOPID(1.0, 3.0, 0.05)
     assert refpeak.reference_peak(G_SEED, c, "setpoint", 20.0) is None

@@ -16,6 +16,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st_
 
 mp = pytest.importorskip("mpmath")
 
@@ -214,3 +216,37 @@ def test_grid_ends_at_t_final():
         r = simulate(g, pi(0.1, 0.05), "setpoint", 1.0, 0.3, method)
         assert r.t_s[-1] == 1.0 and np.allclose(np.diff(r.t_s), 0.25), (method, r.t_s)
         assert any("not a multiple" in n for n in r.notes), (method, r.notes)
+
+
+def _cancelled_double_pole_plant(k, a, t):
+    """``K (s + a)^2 / ((s + a)^2 (T s + 1))`` multiplied out (T = 0: no lag): the double pole at -a cancels."""
+    num = np.polymul([1.0, a], [1.0, a]) * k
+    den = np.polymul(np.polymul([1.0, a], [1.0, a]), [t, 1.0] if t else [1.0])
+    terms = lambda c: [(float(v), len(c) - 1 - i) for i, v in enumerate(c) if v != 0]
+    return FractionalTF.from_terms(terms(num), terms(den))
+
+
+@pytest.mark.parametrize("k, a, t, kp, ki", [(3.6648470982752746, 4.0, 0.0, 0.05821497241430862, 1.5),
+                                             (3.66, 4.0, 0.0, 0.2, 1.5), (1.5, 2.0, 0.0, 0.5, 1.0),
+                                             (2.5, 3.0, 0.0, 0.1, 2.0), (3.66, 4.0, 0.01, 0.058, 1.5), (1.0, 1.0, 0.5, 0.8, 1.2),
+                                             (2.0, 0.3, 2.0, 1.5, 0.4), (0.7, 7.5, 0.1, 2.0, 3.0)])
+def test_a_double_pole_cancelled_in_the_plant_matches_the_reduced_loop(k, a, t, kp, ki):
+    """Q keeps the cancelled factor (s + a)^2: np.roots splits it by ~1e-7, both halves polish to one point,
+    and that point's simple-pole residue num/(s Q') (Q' ~ 0) was subtracted as a mode: the reference was off
+    by 6.6e-5 (the long profile's 3.665 (s + 4)^2/(s + 4)^2) and its estimate under the true error. The
+    response is the reduced loop K/(T s + 1) under the PI's (python-control, an independent route)."""
+    control = pytest.importorskip("control")
+    g = _cancelled_double_pole_plant(k, a, t)
+    r = reference_response(g, FOPID(kp, ki, 1.0), "setpoint", 5.0, 1e-2, signals=("y",))
+    red = control.feedback(control.tf([kp, ki], [1.0, 0.0]) * control.tf([k], [t, 1.0] if t else [1.0]))
+    y = control.forced_response(red, r.t_s, np.ones_like(r.t_s)).outputs
+    err = float(np.max(np.abs(r.y - y)))
+    assert err <= 1e-9, (err, r.error_estimate, r.notes)
+    assert r.error_estimate is None or max(r.error_estimate, 1e-10) >= err
+
+
+@settings(max_examples=40, deadline=None)
+@given(k=st_.floats(0.5, 5.0), a=st_.floats(0.5, 8.0), kp=st_.floats(0.01, 2.0), ki=st_.floats(0.1, 3.0))
+def test_cancelled_double_poles_match_the_reduced_loop_on_random_loops(k, a, kp, ki):
+    """The class of the case above: K (s + a)^2/(s + a)^2 under random PI gains."""
+    test_a_double_pole_cancelled_in_the_plant_matches_the_reduced_loop(k, a, 0.0, kp, ki)

@@ -13,6 +13,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+import autotune.plain_form as plain_form
 from autotune.errors import AnalysisError, ModelError, ProblemFileError
 from autotune.evaluation import evaluate
 from autotune.io.problem_file import load_problem_dict
@@ -160,9 +161,7 @@ def test_nan_in_a_constraint_metric_is_not_feasible(monkeypatch):
 def test_an_analysis_error_at_one_point_is_an_infeasible_point(monkeypatch, error):
     """An AnalysisError (or an overflow inside an analysis) in the search at small Ki counts as infeasible
     there (and in the notes); the run goes on and the answer's certificate is the exact one."""
-    import autotune.tune as tune_mod
-
-    real = tune_mod.evaluate
+    real = plain_form.evaluate
     raised = []
 
     def flaky(problem_, c, fidelity="certify"):
@@ -171,7 +170,7 @@ def test_an_analysis_error_at_one_point_is_an_infeasible_point(monkeypatch, erro
             raise error
         return real(problem_, c, fidelity)
 
-    monkeypatch.setattr(tune_mod, "evaluate", flaky)
+    monkeypatch.setattr(plain_form, "evaluate", flaky)
     p = problem(ki=(0.0, 4.0))
     # the SBL starts lie near the optimum (Ki = 4): a warm start at small Ki makes the search meet the error
     r = tune(p, options=BUDGET, warm_start={"kp": 1.0, "ki": 0.5})
@@ -183,16 +182,14 @@ def test_an_analysis_error_at_one_point_is_an_infeasible_point(monkeypatch, erro
 
 
 def test_an_analysis_error_in_every_certificate_is_a_clear_error(monkeypatch):
-    import autotune.tune as tune_mod
-
-    real = tune_mod.evaluate
+    real = plain_form.evaluate
 
     def broken(problem_, c, fidelity="certify"):
         if fidelity == "certify":
             raise AnalysisError("could not bound the characteristic function near s = 0")
         return real(problem_, c, fidelity)
 
-    monkeypatch.setattr(tune_mod, "evaluate", broken)
+    monkeypatch.setattr(plain_form, "evaluate", broken)
     with pytest.raises(AnalysisError, match="certif"):
         tune(problem(), options=Options(max_evals=60))
 

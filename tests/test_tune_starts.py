@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 import autotune.tune as tune_mod
+import autotune.plain_form as plain_form
 from autotune.analysis.margins import margins
 from autotune.analysis.metrics import ise_parseval
 from autotune.analysis.stability import closed_loop_stability
@@ -189,7 +190,7 @@ def _u_limited():
 
 def _optimistic_search(monkeypatch, factor=0.97):
     """The search sees peak |u| times ``factor`` (3 % low, 300x the back-off): its answer fails the certificate."""
-    real = tune_mod.evaluate
+    real = plain_form.evaluate
 
     def optimistic(problem, c, fidelity="certify"):
         ev = real(problem, c, fidelity)
@@ -199,7 +200,7 @@ def _optimistic_search(monkeypatch, factor=0.97):
         return dataclasses.replace(ev, values=values,
                                    g=tuple(k.violation(values[k.metric]) for k in problem.constraints))
 
-    monkeypatch.setattr(tune_mod, "evaluate", optimistic)
+    monkeypatch.setattr(plain_form, "evaluate", optimistic)
     return real
 
 

@@ -121,10 +121,24 @@ def closed_loop_poles(q: QuasiPolynomial, max_degree: int = 600, locate: bool = 
                     f"closed-loop pole near s = {z:.6g} is not determined in double precision (rounding of the "
                     f"degree-{q.degree:g} characteristic polynomial moves it by up to {radius:.2g}; {what}): the "
                     "multiplied-out polynomial is too ill-conditioned (e.g. a high power of one factor)")
-            if not any(abs(z - o) <= 1e-9 * max(abs(z), 1.0) for o in out_s):
+            same = [k for k, o in enumerate(out_s) if abs(z - o) <= 1e-9 * max(abs(z), 1.0)]
+            if not same:
                 out_s.append(z)
                 out_dq.append(complex(dq_ds(q, np.array([z]))[0]))
                 out_r.append(radius)
+            elif not approx:
+                # two roots of the polynomial polished to one point: a multiple root (Q' ~ 0 there), whose
+                # simple-pole residue num/(s Q') is wrong. It is kept as a cluster (its disc widened past 1e-6
+                # |s|): callers leave it to a contour that encloses it, or refuse (the split double root of
+                # (s + 4)^2 (1.213 s + 5.497), disc 2.6e-6 under the threshold, gave a reference 6.6e-5 off)
+                k = same[0]
+                out_r[k] = max(out_r[k], 1e-5 * max(abs(out_s[k]), 1e-300))
+                if locate or abs(out_s[k].real) <= out_r[k]:
+                    raise AnalysisError(
+                        f"closed-loop pole near s = {out_s[k]:.6g} is a multiple root of the characteristic "
+                        "polynomial (two of its roots polish to one point): " + (
+                            "its half-plane is undetermined" if abs(out_s[k].real) <= out_r[k] else
+                            "the modal sum here needs simple poles"))
         elif not approx:
             raise AnalysisError(f"Newton polish of a closed-loop pole near {p:.6g} did not converge")
     s_arr, r_arr = np.array(out_s, dtype=complex), np.array(out_r, dtype=float)

@@ -270,13 +270,16 @@ def _reference(plant, controller, which, t_final_s, dt_s, n_nodes, signals) -> T
             return sum((c * x ** (n - 1) / math.factorial(n - 1) for n, c in enumerate(higher, start=2)),
                        np.zeros(np.shape(x)))
 
-        vals = invert_with_poles(F, t, poles.s, res, n_nodes, step_value=step) + poly(t)
+        # a cluster the contour encloses up to the horizon is left to Talbot whole: its simple-pole residues
+        # (num/(s Q'), Q' ~ 0 at a multiple root) are not its modes, and subtracting them breaks the symmetry
+        p_out, r_out = (poles.s[~big], res[~big]) if big.any() and t_in >= float(t[-1]) else (poles.s, res)
+        vals = invert_with_poles(F, t, p_out, r_out, n_nodes, step_value=step) + poly(t)
         vals[0] = _initial_value(num, q.shift(order=pw - 1.0) if pw != 1.0 else q)
         out[name] = vals
         # self-check on a subsample: a contour with fewer nodes (more nodes would amplify
         # rounding as e^(2M/5); with M = 32 the rounding floor is ~1e-11)
         sub = t[1:][:: max(len(t) // 50, 1)]
-        other = invert_with_poles(F, sub, poles.s, res, max(n_nodes - 8, 8), step_value=step) + poly(sub)
+        other = invert_with_poles(F, sub, p_out, r_out, max(n_nodes - 8, 8), step_value=step) + poly(sub)
         est = max(est, float(np.max(np.abs(other - np.interp(sub, t, vals)))))
         if pw > 1.0:
             notes.append(_origin_growth_note(name, pw))

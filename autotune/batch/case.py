@@ -193,14 +193,14 @@ def _setpoint_from_y(problem: Problem, c: FOPID, cache: dict, with_u: bool) -> N
 
     from autotune.analysis.metrics import response_metrics
     from autotune.analysis.timeresp import reference_response
-    from autotune.evaluation import _peak_resampled, certify_step_s
+    from autotune.evaluation import peak_resampled, certify_step_s
 
     g, horizon = problem.plant, problem.horizon_s
     try:
         resp = reference_response(g, c, "setpoint", horizon, certify_step_s(g, c, horizon),
                                   signals=("y", "u") if with_u else ("y",))
         resp = dataclasses.replace(resp, e=resp.r - resp.y)
-        cache["setpoint"] = _peak_resampled(g, c, horizon, resp, response_metrics(resp))  # as the certificate
+        cache["setpoint"] = peak_resampled(g, c, horizon, resp, response_metrics(resp))  # as the certificate
     except AnalysisError:  # metric_value tries again its own way and says why a metric is NaN
         return
 

@@ -106,6 +106,18 @@ CASES = [
         "inner", ["tune", _file(HEAD + '[plant_set]\n' + LHS + '[objective]\nmetric = "ise_setpoint"\n'
                                                                'aggregate = "median"\n')],
         exit=2, stderr=r"objective\.aggregate: must be one of worst, mean, nominal").run()),
+    cli_case("set_cli_jobs_without_set", ["tune", str(Path(__file__).resolve().parents[2] / "problems" /
+                                                     "dc_motor_table1.toml"), "--jobs", "2"],
+             exit=2, stderr=r"--jobs: the problem has no \[plant_set\]"),
+    cli_case("set_cli_scheduler_without_set", ["tune", str(Path(__file__).resolve().parents[2] / "problems" /
+                                                          "dc_motor_table1.toml"), "--scheduler", "tcp://127.0.0.1:1"],
+             exit=2, stderr=r"--scheduler: the problem has no \[plant_set\]"),
+    cli_case("set_cli_jobs_zero", ["tune", str(Path(__file__).resolve().parents[2] / "problems" / "dc_motor_robust.toml"),
+                                   "--jobs", "0"], exit=2, stderr=r"--jobs"),
+    Case("set_cli_scheduler_unreachable", lambda: cli_case(
+        "inner", ["tune", _file(HEAD + '[plant_set]\n' + LHS + OBJ), "--verify", "0", "--scheduler",
+                  "tcp://127.0.0.1:1"], exit=2,
+        stderr=r"--scheduler tcp://127\.0\.0\.1:1: cannot connect to a Dask scheduler there").run(), timeout_s=60),
     Case("set_cli_verify_negative", lambda: cli_case(
         "inner", ["tune", _file(HEAD + '[plant_set]\n' + LHS + OBJ), "--verify", "-1"], exit=2,
         stderr=r"--verify").run()),

@@ -77,10 +77,11 @@ def _fixed_lam_06():
 
 
 def _analysis_error_counted():
+    import autotune.plain_form as plain_form
     import autotune.tune as tune_mod
     from autotune.errors import AnalysisError
 
-    real = tune_mod.evaluate
+    real = plain_form.evaluate
     raised = []
 
     def flaky(problem, c, fidelity="certify"):
@@ -89,7 +90,7 @@ def _analysis_error_counted():
             raise AnalysisError("could not bound the characteristic function near s = 0")
         return real(problem, c, fidelity)
 
-    tune_mod.evaluate = flaky  # this runs in a forked child: the patch dies with it
+    plain_form.evaluate = flaky  # this runs in a forked child: the patch dies with it
     from autotune.solvers import Options
 
     # the SBL starts lie near the optimum (Ki = 4): a warm start at small Ki makes the search meet the error

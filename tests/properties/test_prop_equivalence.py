@@ -270,17 +270,18 @@ def test_fo_plant_stepping_order_regression(case):
     assert math.log2(errs[1] / errs[2]) >= 2.0 - 0.15, errs
 
 
-@pytest.mark.xfail(strict=True, reason="open: closed_loop_poles merges a split double root into one simple pole")
 def test_double_pole_cancelled_in_the_plant_reference_response_regression():
     """The long profile's case (on ebc4d6d): G = 3.665 (s + 4)^2 / (s + 4)^2 under 0.0582 + 1.5/s. Q = (s + 4)^2
     (1.213 s + 5.497): np.roots splits the double root to -4 +- 3.5e-7j, Newton takes both to one point, the
     de-duplication keeps one simple pole (its cluster radius 2.6e-6 is under the 1e-6 |s| threshold) whose
     residue num/(s Q') is wrong at a double root, and the real pole -4.53 is dropped (the m = 1 sheet filter
-    excludes arg = pi; Talbot covers such poles elsewhere, 3e-11 on three loops). The reference is off by 6.6e-5
-    against python-control, flagged "treat with care" with an estimate of 6.2e-5 (under the true error)."""
+    excludes arg = pi; Talbot covers such poles elsewhere, 3e-11 on three loops). The reference was off by 6.6e-5
+    against python-control, flagged "treat with care" with an estimate of 6.2e-5 (under the true error). Now the
+    two polished roots at one point mark a cluster, left to Talbot whole (2.3e-11 off, estimate 1.5e-11: both at
+    the rounding floor of the two methods, 1e-10 here)."""
     case = LoopCase("rational", num=((3.6648470982752746, 2.0), (29.318776786202196, 1.0), (58.63755357240439, 0.0)),
                     den=((1.0, 2.0), (8.0, 1.0), (16.0, 0.0)), delay_s=0.0, kp=0.05821497241430862, ki=1.5, lam=1.0)
     r = reference_response(case.plant, case.controller, "setpoint", 5.0, 1e-2, signals=("y",))
     y = control.forced_response(control.feedback(_control_tf(case)), r.t_s, np.ones_like(r.t_s)).outputs
     err = float(np.max(np.abs(r.y - y)))
-    assert err <= 1e-7 and (r.error_estimate is None or r.error_estimate >= err), (err, r.error_estimate)
+    assert err <= 1e-9 and (r.error_estimate is None or max(r.error_estimate, 1e-10) >= err), (err, r.error_estimate)
