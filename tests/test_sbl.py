@@ -280,3 +280,22 @@ def test_cells_around_the_fast_pass_of_an_axis_pole_have_their_labels(wp, a, lam
         cell = region.cells[region.labels[r, c]]
         v = closed_loop_stability(loop(FOPID(float(axis[c]), float(axis[r]), lam), plant))
         assert v.rhp_poles == cell.rhp_poles, ((axis[c], axis[r]), cell, v)
+
+
+@settings(max_examples=60, deadline=None)
+@given(a=st.floats(1e-7, 1e-3), b=st.floats(0.5, 4.0), w=st.floats(30.0, 3e4))
+def test_boundary_points_where_d_plus_n_cancels_are_not_called_stable(a, b, w):
+    """(s - a)/(s + b) under PI at a boundary point of high w: Kp ~ -1 there, so the s^2 and s coefficients of
+    Q = s D + (Kp s + Ki) N cancel to the rounding of terms of size 1, and the verdict read that rounding's sign
+    as exact ("stable" by turns; the long profile's (s - 1e-5)/(s + 1) at 740 rad/s). The point is on the axis
+    (or too close to decide), never stable."""
+    plant = FractionalTF.from_terms([(1.0, 1), (-a, 0)], [(1.0, 1), (b, 0)])
+    kp, ki = complex_root_boundary(plant, 1.0, np.array([w]))
+    kp, ki = float(kp[0]), float(ki[0])
+    g = complex(plant.freqresp(w))
+    assert abs(1 + (kp + ki / (1j * w)) * g) <= 1e-9 * (1 + abs(kp * g) + abs(ki * g / w))
+    try:
+        v = closed_loop_stability(loop(FOPID(kp, ki, 1.0), plant))
+    except AnalysisError:
+        return
+    assert not v.stable, (kp, ki, w, v)

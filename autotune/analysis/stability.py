@@ -427,6 +427,28 @@ def rhp_zeros(q: QuasiPolynomial) -> tuple[int, bool, float]:
     return int(round(z)), on_axis or a_lo > 0, z
 
 
+#: a coefficient of ``Q = D + N`` below this fraction of ``|D_k| + |N_k|`` (the same order) is the rounding of the
+#: sum, not a value (a few hundred ulps of the parts)
+CANCEL_TOL = 1e-13
+
+
+def cancelled_to_rounding(q: QuasiPolynomial, d: QuasiPolynomial, n: QuasiPolynomial) -> QuasiPolynomial:
+    """``q = d + n`` without the terms that cancelled to rounding (``|q_k| <= CANCEL_TOL (|d_k| + |n_k|)``);
+    ``q`` itself when none did (or all did).
+
+    The axis test of ``Q(jw)`` is relative to Q's own terms, so a rounding-level coefficient reads as a value:
+    at the SBL boundary point Kp = -1 + 1.8e-11, Ki = -1.00001 of (s - 1e-5)/(s + 1), Q = 1.8e-11 s^2 + 2.2e-16 s
+    + 1.00001e-5, whose s coefficient is the rounding of 1 + Ki - 1e-5 Kp (parts of size 1): its sign decided
+    "stable" (the pair at 745 rad/s, 6e-6 rad/s to the left of the axis)."""
+    size: dict = {}
+    for t in d.terms + n.terms:
+        size[(t.order, t.delay_s)] = size.get((t.order, t.delay_s), 0.0) + abs(t.coef)
+    keep = [t for t in q.terms if not abs(t.coef) <= CANCEL_TOL * size.get((t.order, t.delay_s), 0.0)]
+    if len(keep) == len(q.terms) or not keep:
+        return q
+    return QuasiPolynomial.from_terms((t.coef, t.order, t.delay_s) for t in keep)
+
+
 def characteristic(loop: FractionalTF) -> QuasiPolynomial:
     """``Q = s^h (D + N)`` for ``L = N/D``: the closed-loop poles (of all four maps S, CS, GS, T) are the
     zeros of Q; ``h = loop.hidden_origin_order`` puts back a factor ``s^h`` that C and G cancelled."""
@@ -480,12 +502,27 @@ def _closed_loop_stability(loop: FractionalTF) -> StabilityVerdict:
                   else "argument principle, adaptive grid (several dead times)")
     else:
         q_axis = axis_roots(q)
+        clean = cancelled_to_rounding(q, loop.reduced.den, loop.reduced.num)
+        marginal = None
+        if clean is not q:  # a coefficient of D + N that is the rounding of its parts: decide on the others
+            extra = axis_roots(clean)
+            q_axis = np.unique(np.concatenate([q_axis, [w for w in extra
+                                                        if not np.any(np.abs(q_axis - w) <= 1e-9 * w)]]))
+            where = ([f"on the axis at w = {format_w(extra)} rad/s"] if extra.size else []) + (
+                ["at infinity (the leading term)"] if clean.degree < q.degree else []) + (
+                ["at s = 0 (the lowest term)"] if clean.lowest_order > q.lowest_order else [])
+            if where:
+                marginal = True
+                notes.append(f"coefficient(s) of D + N cancelled to rounding of their parts (|Q_k| <= {CANCEL_TOL:g} "
+                             "(|D_k| + |N_k|)): zero within rounding, and then a closed-loop pole is "
+                             + " and ".join(where) + " (marginal)")
         if q_axis.size:  # closed-loop poles on the axis: indent around them, count the others
             delta, on_axis = indented_arg_increment(q, q_axis), True
             notes.append(f"closed-loop pole(s) on the imaginary axis at w = {format_w(q_axis)} rad/s "
                          "(marginal; not counted in rhp_poles)")
         else:
             delta, on_axis = arg_increment(q)
+        on_axis = on_axis or bool(marginal)
         method = "argument principle, exact axis crossings"
     z = (-2.0 * delta + (a_hi - a_lo) * math.pi) / (2 * math.pi)
     if not math.isfinite(z) or abs(z - round(z)) > 0.05:

@@ -128,12 +128,12 @@ def test_delay_curves_reach_the_window_regression():
 
 
 
-@pytest.mark.xfail(strict=True, reason="open: the axis tolerance is relative to Q's merged terms, not to D's and N's")
 def test_boundary_point_decided_by_a_rounding_level_coefficient_regression():
     """The rerun's case (2822a2d): G = (s - 1e-5)/(s + 1), the complex-root boundary point at w = 740.5 rad/s (Kp =
     -1 + 1.8e-11, Ki = -1.00001). Q = 1.8e-11 s^2 + 2.2e-16 s + 1.00001e-5: the s coefficient is the rounding of
-    1 + Ki - 1e-5 Kp (terms of size 1), but the verdict reads its sign as exact and says stable. |Q(j740)| is
-    8e-9 of Q's own term sizes (over AXIS_TOL) but 3e-19 of D's and N's, where the rounding happened."""
+    1 + Ki - 1e-5 Kp (terms of size 1), but the verdict read its sign as exact and said stable. |Q(j740)| is
+    8e-9 of Q's own term sizes (over AXIS_TOL) but 3e-19 of D's and N's, where the rounding happened. Now such a
+    coefficient is zero within rounding (stability.cancelled_to_rounding) and the pair is on the axis."""
     plant = LoopCase("rational", num=((1.0, 1.0), (-1e-05, 0.0)), den=((1.0, 1.0), (1.0, 0.0)), delay_s=0.0,
                      kp=1.0, ki=1.0, lam=1.0).plant
     cr = [c for c in boundary_curves(plant, 1.0) if c.kind == "complex-root"][0]
