@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 
 from autotune.analysis.margins import margins, stable_gain_ranges
 from autotune.analysis.stability import closed_loop_stability
-from autotune.models import FractionalTF
+from autotune.models import FOPID, FractionalTF, loop
 from tests.strategies import loop_cases
 from tests.bad_input_cases.axis_poles import (
     axis_note,
@@ -226,3 +226,29 @@ def test_a_factor_cancelling_on_the_axis_leaves_the_reduced_loops_crossovers(cas
         assert len(a) == len(b) and np.allclose(a, b, rtol=1e-7, atol=1e-12), (case, w0, a, b)
     assert m.ms == math.inf and not closed_loop_stability(L).stable
     assert not m.gm_abs == m.gm_abs or m.gm_abs == math.inf, m.gm_abs  # no finite gain margin to instability
+
+
+@settings(max_examples=60, deadline=None)
+@given(w0=st.floats(0.3, 5.0), eps=st.floats(1e-7, 1e-3), delta=st.floats(1e-12, 1e-6), kp=st.floats(0.5, 4.0),
+       ki=st.floats(0.1, 2.0))
+def test_gain_crossovers_beside_a_near_cancellation_on_the_axis_are_crossings(w0, eps, delta, kp, ki):
+    """G = (s^2 + w0^2)/(s^2 - eps s + w0^2 (1 + delta)) under PI: a zero on the axis and a pole pair just beside it,
+    so |L| runs from 0 to huge within ~eps of w0 and crosses 1 twice there. The crossings were the roots of the
+    multiplied-out |N|^2 - |D|^2, which cancels there (1.2e-11 off in w, |L| = 1 + 3.4e-6 at w0 = 2, eps = 2e-5,
+    the long profile's case); now each is polished on log|N| - log|D| evaluated directly. Checked in 40-digit
+    arithmetic (mpmath) on L's own coefficients: |L| = 1 at every reported gain crossover to what double
+    precision can resolve there, 64 ulps of each of N's and D's term sums over their values (cancellation near
+    the zero), plus 1e-12."""
+    mp = pytest.importorskip("mpmath")
+    g = FractionalTF.from_terms([(1.0, 2), (w0 * w0, 0)], [(1.0, 2), (-eps, 1), (w0 * w0 * (1 + delta), 0)])
+    L = loop(FOPID(kp, ki, 1.0), g)
+    m = margins(L, sensitivity=False)
+    mp.mp.dps = 40
+    num = [(mp.mpf(t.coef), int(t.order)) for t in L.num.terms]
+    den = [(mp.mpf(t.coef), int(t.order)) for t in L.den.terms]
+    for w in m.gain_crossovers_rad_s:
+        s = 1j * mp.mpf(w)
+        nv, dv = sum(c * s**k for c, k in num), sum(c * s**k for c, k in den)
+        cond = sum(abs(c) * abs(s) ** k for c, k in num) / abs(nv) + sum(abs(c) * abs(s) ** k for c, k in den) / abs(dv)
+        tol = 1e-12 + 64 * 2.0**-53 * float(cond)
+        assert abs(float(mp.log(abs(nv / dv)))) <= tol, (w, float(abs(nv / dv)) - 1, tol, m.gain_crossovers_rad_s)

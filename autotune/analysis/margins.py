@@ -21,6 +21,7 @@ which ``k L`` is stable (:func:`stable_gain_ranges`) is said in ``notes`` too.
 
 from __future__ import annotations
 
+import cmath
 import math
 from dataclasses import dataclass, field
 from types import SimpleNamespace
@@ -141,17 +142,65 @@ def gain_crossovers(n0: QuasiPolynomial, d0: QuasiPolynomial, notes: list[str] |
     if needs_cells(n0, d0, what="gain crossovers"):  # high degree: |D0(jw)|^2 multiplied out is ill-conditioned
         if notes is not None:
             notes.append(cell_note(n0, d0))
-        return _representable(gain_crossings_log(cell_coefs(n0), cell_coefs(d0)), "gain crossover(s)",
-                              notes if notes is not None else [])
+        return _representable(_polished(gain_crossings_log(cell_coefs(n0), cell_coefs(d0)), n0, d0),
+                              "gain crossover(s)", notes if notes is not None else [])
     # divide both by the geometric mean of their largest coefficients: |N0|^2 and |D0|^2 are built
     # from squared coefficients, which underflow for a tiny gain (1e-200) and lose every crossover
+    orig = (n0, d0)
     c = math.sqrt(max(abs(t.coef) for t in n0.terms)) * math.sqrt(max(abs(t.coef) for t in d0.terms))
     # (the terms as cross_parts reads them: already merged and sorted, so no from_terms pass; an underflow adds 0)
     n0, d0 = (SimpleNamespace(terms=tuple(Term(t.coef / c, t.order, t.delay_s) for t in x.terms)) for x in (n0, d0))
     (an, pn), _ = cross_parts(n0, n0)
     (ad, pd), _ = cross_parts(d0, d0)
-    x = positive_log_roots(an + [-c for c in ad], pn + pd)
+    x = _polished(positive_log_roots(an + [-c for c in ad], pn + pd), *orig)
     return _representable(x, "gain crossover(s)", notes if notes is not None else [])
+
+
+def _polished(x: np.ndarray, n0: QuasiPolynomial, d0: QuasiPolynomial, steps: int = 16) -> np.ndarray:
+    """The roots ``x = log w`` of ``|N0|^2 - |D0|^2`` refined by Newton steps on ``h = log|N0(jw)| - log|D0(jw)|``
+    evaluated directly, and only those kept where h then vanishes to what that evaluation resolves.
+
+    The squared, multiplied-out form cancels where |N0| and |D0| are both small: beside a zero on the axis with a
+    pole 2e-5 from it ((s^2 + 4)/(s^2 - 2e-5 s + 4.0000000001) under 2 + 1/s) its roots were 1.2e-11 off in w
+    (|L| = 1 + 3.4e-6 there), 70 % of the distance to the zero off at 1e-7, and a spurious pair stood at w0 where
+    |L| <= 0.5 throughout (no crossing at all). A step is taken while |h| is above a thousandth of what the
+    evaluation resolves (a certified cell root at high degree is not moved by the rounding of the multiplied-out
+    sums), while it shrinks |h| and stays within 1e-6 of the root (bounded: ``steps``); a root is kept when ``|h| <= 1e-10 + 64 u (cond N0 + cond D0)`` there
+    (``cond``: the term magnitudes over the value, the evaluation's own rounding)."""
+    kept = []
+    for xi in np.asarray(x, dtype=float):
+        w = math.exp(xi)
+        if not (1e-150 < w < 1e150):
+            kept.append(xi)
+            continue
+        best, h_best, tol, cur = xi, None, math.inf, xi
+        for _ in range(steps):
+            w = math.exp(cur)
+            with np.errstate(all="ignore"):
+                n, d = complex(n0.at_jw(np.array([w]))[0]), complex(d0.at_jw(np.array([w]))[0])
+                nw, dw = complex(n0.at_jw_dw(np.array([w]))[0]), complex(d0.at_jw_dw(np.array([w]))[0])
+            if n == 0 or d == 0 or not all(map(cmath.isfinite, (n, d, nw, dw))):
+                break
+            h = math.log(abs(n)) - math.log(abs(d))
+            if h_best is not None and not abs(h) < abs(h_best):
+                break
+            cond = _scale_at(n0, w) / abs(n) + _scale_at(d0, w) / abs(d)
+            best, h_best, tol = cur, h, 1e-10 + 64 * 2.0**-53 * cond
+            slope = w * ((nw / n) - (dw / d)).real
+            if abs(h) <= 1e-3 * tol or slope == 0 or not math.isfinite(slope):  # resolved (or no slope to follow)
+                break
+            nxt = cur - h / slope
+            if not abs(nxt - xi) <= 1e-6:
+                break
+            cur = nxt
+        if h_best is None or abs(h_best) <= tol:
+            kept.append(best)
+    return np.array(kept, dtype=float)
+
+
+def _scale_at(q: QuasiPolynomial, w: float) -> float:
+    """The sum of the term magnitudes of ``q(jw)`` (delay-free)."""
+    return float(sum(abs(t.coef) * w**t.order for t in q.terms))
 
 
 def axis_singularities(n0: QuasiPolynomial, d0: QuasiPolynomial, notes: list[str] | None = None):

@@ -196,6 +196,9 @@ def _match(found, reported, rel=1e-7):
                   (2.25, 0.0)), delay_s=1.546875, kp=1.25, ki=2.5, lam=1.0))
 # the rerun (b0cac1a): the crossing at 1.7394 rad/s, 0.6 % below the axis zero at 1.75, shared a grid cell with
 # the zero's sign flip of Im L and was missed
+@example(LoopCase("unstable", num=((1.0, 2.0), (4.0, 0.0)), den=((1.0, 2.0), (-2e-05, 1.0), (4.0000000001, 0.0)),
+                  delay_s=0.0, kp=2.0, ki=1.0, lam=1.0))
+# the rerun (710083e): gain crossovers beside the axis zero at 2 (a pole 2e-5 from it) 1.2e-11 off in w, |L| - 1 = 3e-6
 def test_a_dense_grid_finds_the_reported_crossings_and_no_others(case):
     tally()
     got = _analyse(case)
