@@ -252,3 +252,21 @@ def test_gain_crossovers_beside_a_near_cancellation_on_the_axis_are_crossings(w0
         cond = sum(abs(c) * abs(s) ** k for c, k in num) / abs(nv) + sum(abs(c) * abs(s) ** k for c, k in den) / abs(dv)
         tol = 1e-12 + 64 * 2.0**-53 * float(cond)
         assert abs(float(mp.log(abs(nv / dv)))) <= tol, (w, float(abs(nv / dv)) - 1, tol, m.gain_crossovers_rad_s)
+
+
+@settings(max_examples=40, deadline=None)
+@given(w0=st.floats(0.3, 5.0), a=st.floats(0.0, 3.0), kp=st.floats(0.5, 4.0), ki=st.floats(0.05, 2.0))
+def test_a_double_axis_pole_over_a_simple_zero_cancels_once(w0, a, kp, ki):
+    """G = (s^2 + w0^2)/((s^2 + w0^2)^2 (s + a)) multiplied out: the double pole's root is located to ~sqrt(u)
+    only (1.49999999 for w0 = 1.5), so the common factor was not paired with the zero (1e-9 apart required) and
+    "gain crossovers" were listed at the pole itself, where |L| is infinite (the long profile's (s^2 + 2.25) /
+    (s^2 + 2.25)^2). The factor cancels once (said in the notes), and every listed gain crossover has |L| = 1."""
+    num = FractionalTF.from_terms([(1.0, 2), (w0 * w0, 0)], [(1.0, 0)]).num
+    d = np.polymul(np.polymul([1.0, 0.0, w0 * w0], [1.0, 0.0, w0 * w0]), [1.0, a])
+    den = FractionalTF.from_terms([(1.0, 0)], [(float(c), len(d) - 1 - i) for i, c in enumerate(d) if c]).den
+    L = loop(FOPID(kp, ki, 1.0), FractionalTF(num, den))
+    m = margins(L, sensitivity=False)
+    assert any("cancel on the imaginary axis" in n for n in m.notes), m.notes
+    for w in m.gain_crossovers_rad_s:
+        assert abs(w - w0) > 1e-6 * w0, (w, m.gain_crossovers_rad_s)
+        assert abs(abs(complex(L.freqresp(w))) - 1.0) <= 1e-8, (w, abs(complex(L.freqresp(w))))

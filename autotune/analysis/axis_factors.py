@@ -106,15 +106,22 @@ def cancel_common_axis_factors(n0: QuasiPolynomial, d0: QuasiPolynomial
         return n0, d0, used
     for _ in range(int(d0.degree // 2) + 1):
         zeros = axis_roots(n0)
+        found = False
         for w in axis_roots(d0):
-            if not zeros.size or np.min(np.abs(zeros - w)) > 1e-9 * max(w, 1.0):
+            # a multiple root is located to ~sqrt(u) only (1.49999999 for the double 1.5 of (s^2 + 2.25)^2): pair
+            # within 1e-6, and the division (exact to rounding, or refused) decides, at either estimate
+            near = zeros[np.abs(zeros - w) <= 1e-6 * max(w, 1.0)] if zeros.size else zeros
+            if not near.size:
                 continue
-            rn, rd = divide_axis_factor(n0, float(w)), divide_axis_factor(d0, float(w))
-            if rn is not None and rd is not None:
-                n0, d0 = rn, rd
-                used.append(float(w))
+            for v in [float(z) for z in near] + [float(w)]:
+                rn, rd = divide_axis_factor(n0, v), divide_axis_factor(d0, v)
+                if rn is not None and rd is not None:
+                    n0, d0, found = rn, rd, True
+                    used.append(v)
+                    break
+            if found:
                 break
-        else:
+        if not found:
             break
     return n0, d0, used
 

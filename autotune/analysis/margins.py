@@ -179,7 +179,10 @@ def _polished(x: np.ndarray, n0: QuasiPolynomial, d0: QuasiPolynomial, steps: in
             with np.errstate(all="ignore"):
                 n, d = complex(n0.at_jw(np.array([w]))[0]), complex(d0.at_jw(np.array([w]))[0])
                 nw, dw = complex(n0.at_jw_dw(np.array([w]))[0]), complex(d0.at_jw_dw(np.array([w]))[0])
-            if n == 0 or d == 0 or not all(map(cmath.isfinite, (n, d, nw, dw))):
+            if n == 0 or d == 0:  # L = 0 or inf there: no crossing (a root the squared form shares with N0 or D0)
+                h_best, tol = math.inf, 0.0
+                break
+            if not all(map(cmath.isfinite, (n, d, nw, dw))):
                 break
             h = math.log(abs(n)) - math.log(abs(d))
             if h_best is not None and not abs(h) < abs(h_best):

@@ -199,6 +199,10 @@ def _match(found, reported, rel=1e-7):
 @example(LoopCase("unstable", num=((1.0, 2.0), (4.0, 0.0)), den=((1.0, 2.0), (-2e-05, 1.0), (4.0000000001, 0.0)),
                   delay_s=0.0, kp=2.0, ki=1.0, lam=1.0))
 # the rerun (710083e): gain crossovers beside the axis zero at 2 (a pole 2e-5 from it) 1.2e-11 off in w, |L| - 1 = 3e-6
+@example(LoopCase("unstable", num=((1.0, 2.0), (2.25, 0.0)), den=((1.0, 4.0), (4.5, 2.0), (5.0625, 0.0)), delay_s=0.0,
+                  kp=1.0, ki=0.125, lam=1.0))
+# the rerun (072a26a): the double axis pole (s^2 + 2.25)^2 over the zero s^2 + 2.25 was not cancelled (its root
+# 1.49999999, 1e-8 from the zero's); "gain crossovers" at the pole, where |L| is infinite
 def test_a_dense_grid_finds_the_reported_crossings_and_no_others(case):
     tally()
     got = _analyse(case)
