@@ -28,6 +28,7 @@ from autotune.analysis.margins import margins
 from autotune.analysis.stability import closed_loop_stability
 from autotune.errors import AnalysisError
 from autotune.models import FractionalTF, QuasiPolynomial, fopi, loop, pi
+from tests.properties import _reference as ref
 from tests.properties._reference import delay_tail_stop
 
 
@@ -250,3 +251,22 @@ def test_a_phase_crossover_beside_an_axis_zero_is_listed(k_gain, t_s, tau_s, m, 
     mag = k_gain * (w0**2 - w_c**2) / (1 + (t_s * w_c) ** 2) ** 1.5
     gm = m_.gm_abs_all[int(np.argmin(np.abs(wpc - w_c)))]
     assert gm == pytest.approx(1.0 / mag, rel=1e-6)
+
+
+@pytest.mark.parametrize("kp, ki", [(float(k), 7.125) for k in np.linspace(0.0500, 0.0510, 11)]
+                         + [(float(k), 5.0) for k in np.linspace(0.0350, 0.0360, 11)] + [(0.04, 10.0), (0.07, 7.125)])
+def test_a_crossing_just_past_a_listing_round_is_listed(kp, ki):
+    """e^{-0.01 s}/(s + 3.375) under kp + ki/s: the first phase crossing (~33 rad/s) has |L| < 0.01, so the
+    listing's first round (|L| >= 0.01) ends just below it and the second round started at its first log-grid
+    point past that end: a crossing in between was in neither round (the long profile's kp = 0.0508: 33.46
+    rad/s missed, 33.12 .. 33.95; a scan of kp in [0.03, 0.08] x ki in {5, 7.125, 10} missed it on 11 of 1503
+    loops, in the two kp bands here). Every crossing of a dense bracketing grid below the stated listing end is
+    listed (tests.properties._reference: 10 points per delay period and 200 per decade)."""
+    L = loop(pi(kp, ki), FractionalTF.from_terms([(1.0, 0)], [(1.0, 1), (3.375, 0)], delay_s=0.01))
+    m = margins(L, sensitivity=False)
+    w = ref.grid(L)
+    _, wpc = ref.crossings(L, w)
+    wpc = wpc[wpc <= delay_tail_stop(m.notes)]
+    listed = np.array(m.phase_crossovers_rad_s)
+    missed = [x for x in wpc if not np.any(np.abs(listed - x) <= 1e-7 * x)]
+    assert not missed, (missed, listed[:4], m.notes)

@@ -239,9 +239,13 @@ def phase_crossovers_delayed(loop: FractionalTF, n0, d0, delay_s: float, w_lo: f
             if n_lin > MAX_DELAY_GRID:  # checked before the work
                 raise AnalysisError(f"dead time: resolving the phase crossovers below {lo_end:.6g} rad/s needs "
                                     f"{n_lin:.3g} grid points (work limit {MAX_DELAY_GRID})")
+            # from w_start itself: the last round ended there, and a crossing between it and this round's first
+            # log-grid point was in neither (33.46 rad/s of e^{-0.01 s}/(s + 3.375) under 0.0508 + 7.125/s, past
+            # the first round's end 33.12 and before 33.95, was missed)
             grid = np.unique(np.concatenate([log_grid(w_lo, lo_end, 80), np.linspace(w_start, lo_end, int(n_lin) + 2),
                                              near_poles]))
-            cells.append(_sign_change_cells(f, grid[(grid > w_start) & (grid <= lo_end)], poles_left))
+            grid = grid[(grid >= w_start) & (grid > 0) & (grid <= lo_end)]
+            cells.append(_sign_change_cells(f, grid, poles_left))
         truncated = False
         if w_stop > w_p:  # monotone phase: each zero of Im L one sign change of a cell narrower than their gap
             a = max(w_p, w_start)

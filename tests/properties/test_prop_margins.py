@@ -203,6 +203,10 @@ def _match(found, reported, rel=1e-7):
                   kp=1.0, ki=0.125, lam=1.0))
 # the rerun (072a26a): the double axis pole (s^2 + 2.25)^2 over the zero s^2 + 2.25 was not cancelled (its root
 # 1.49999999, 1e-8 from the zero's); "gain crossovers" at the pole, where |L| is infinite
+@example(LoopCase("rational_delay", num=((1.0, 0.0),), den=((1.0, 1.0), (3.375, 0.0)), delay_s=0.01, kp=0.05078125,
+                  ki=7.125, lam=1.0))
+# the rerun (40aca28): the crossing at 33.46 rad/s lay between the first listing round's end and the second's
+# first grid point
 def test_a_dense_grid_finds_the_reported_crossings_and_no_others(case):
     tally()
     got = _analyse(case)
