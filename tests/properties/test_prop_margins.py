@@ -103,6 +103,16 @@ def test_scaling_by_the_gain_margin_puts_a_pole_on_the_axis(case):
 W_REL_TOL = 1e-11
 
 
+def _phase_tol(L, w):
+    """How far (relative) a double-precision search may put the zero of Im L at w: 64 ulps of |L| over the
+    slope ``|d arg L / d log w|`` there (a flat crossing, the phase within 1e-8 of -180 deg over decades, is
+    located only to ~1e-7; the dense grid's brentq put 52729.1577 for the true 52729.15140 of (7 + 1/s^1.5) /
+    (0.25 s^3.5 + s^1.75 + s^1.5), which margins listed to 2e-15), and at least 1e-7."""
+    a, b = np.angle(L.freqresp(np.array([w * (1 - 1e-6), w * (1 + 1e-6)])))
+    slope = abs(math.remainder(b - a, 2 * math.pi)) / 2e-6
+    return max(1e-7, 64 * 2.0**-53 / slope) if slope > 0 else math.inf
+
+
 def _log_slope(L, w):
     """``|d log|L| / d log w|`` at w (central difference over 1e-7 relative)."""
     a, b = np.log(np.abs(L.freqresp(np.array([w * (1 - 1e-7), w * (1 + 1e-7)]))))
@@ -207,6 +217,9 @@ def _match(found, reported, rel=1e-7):
                   ki=7.125, lam=1.0))
 # the rerun (40aca28): the crossing at 33.46 rad/s lay between the first listing round's end and the second's
 # first grid point
+@example(LoopCase("fo_commensurate", num=((1.0, 0.0),), den=((0.25, 2.0), (1.0, 0.25), (1.0, 0.0)), delay_s=0.0,
+                  kp=7.0, ki=1.0, lam=1.5))
+# the rerun (06a517c): a flat crossing (phase within 1e-8 of -180 deg) that the reference's brentq put 1.2e-7 off
 def test_a_dense_grid_finds_the_reported_crossings_and_no_others(case):
     tally()
     got = _analyse(case)
@@ -225,7 +238,9 @@ def test_a_dense_grid_finds_the_reported_crossings_and_no_others(case):
     stop = ref.delay_tail_stop(m.notes)
     wpc = wpc[wpc <= stop]
     assert not _match(wgc, rep_gc), ("gain crossover missed", case, _match(wgc, rep_gc), m.gain_crossovers_rad_s)
-    assert not _match(wpc, rep_pc), ("phase crossover missed", case, _match(wpc, rep_pc), m.phase_crossovers_rad_s)
+    missed = [x for x in _match(wpc, rep_pc)
+              if not np.any(np.abs(np.asarray(rep_pc, dtype=float) - x) <= _phase_tol(L, x) * x)]
+    assert not missed, ("phase crossover missed", case, missed, m.phase_crossovers_rad_s)
     # reported but not on the grid: a tangency (no sign change), or a crossing narrower than the grid's step (the
     # dip of |L| beside an axis zero: 1.9956 and 2.0044 rad/s around the zero at 2 of 31.6 s (s^2 + 4) / ((s + 1)
     # (s^2 + 2 s + 2)) under 9 + 1/s, found by the long profile): either way it must be one, |L| = 1 or arg L = -180
