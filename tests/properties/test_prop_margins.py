@@ -69,6 +69,10 @@ def _counts_across(L, gains, i):
 @given(loop_cases())
 @example(LoopCase("fo_commensurate", num=((1.0, 0.0),), den=((1.0, 2.0), (0.125, 0.9), (1.0, 0.0)), delay_s=0.0,
                   kp=3.0, ki=2.0, lam=1.3))  # a flat crossing: the long profile's finding (see _counts_across)
+@example(LoopCase("high_degree", num=((1.0, 2.0), (-3.3961554350868776e-06, 1.0), (4.000000000002883, 0.0)),
+                  den=((1.0, 14.0), (18.0, 13.0), (153.0, 12.0), (816.0, 11.0), (3056.0, 10.0), (8512.0, 9.0),
+                       (18200.0, 8.0), (30368.0, 7.0), (39760.0, 6.0), (40672.0, 5.0), (32016.0, 4.0), (18816.0, 3.0),
+                       (7808.0, 2.0), (2048.0, 1.0), (256.0, 0.0)), delay_s=0.0, kp=1.0, ki=1.0, lam=1.0))
 def test_scaling_by_the_gain_margin_puts_a_pole_on_the_axis(case):
     tally()
     got = _analyse(case)
@@ -80,7 +84,10 @@ def test_scaling_by_the_gain_margin_puts_a_pole_on_the_axis(case):
         if not math.isfinite(k):
             continue
         lw = complex(L.freqresp(w)) if w > 0 else L.dc_gain()
-        assert abs(1 + k * lw) <= ON_AXIS_TOL, (case, i, k, w, lw)
+        # L(jw) here is the multiplied-out sums' (margins may take high degrees from certified cells): as exact as
+        # their rounding allows, 64 ulps of each sum's terms over its value (the rerun's degree-14 loop with a zero
+        # 1.7e-6 off the axis at 2 rad/s: |1 + k L| = 1.1e-8 from freqresp's rounding)
+        assert abs(1 + k * lw) <= ON_AXIS_TOL + _rounding(L, w), (case, i, k, w, lw)
         if not (1e-8 < k < 1e8):
             continue  # extreme k: see the bounded-time property
         try:
@@ -101,6 +108,18 @@ def test_scaling_by_the_gain_margin_puts_a_pole_on_the_axis(case):
 
 #: relative accuracy of a reported crossing frequency that the on-axis checks allow for (times |d log|L| / d log w|)
 W_REL_TOL = 1e-11
+
+
+def _rounding(L, w):
+    """64 ulps of ``L.freqresp(w)``'s relative rounding: each part's term magnitudes over its value at jw."""
+    if not w > 0:
+        return 0.0
+    out = 0.0
+    for q in (L.num, L.den):
+        val = abs(complex(q.at_jw(np.array([w]))[0]))
+        size = sum(abs(t.coef) * w**t.order for t in q.terms)
+        out += size / val if val > 0 else math.inf
+    return 64 * 2.0**-53 * out
 
 
 def _phase_tol(L, w):
@@ -126,6 +145,8 @@ def _log_slope(L, w):
 @example(LoopCase("unstable", num=((1.0, 2.0), (1.0, 0.0)), den=((1.0, 2.0), (-2e-05, 1.0), (1.0000000001, 0.0)),
                   delay_s=0.0, kp=1.0, ki=1.0, lam=1.0))  # the rerun (2822a2d): a pole 5e-8 from the zero at j:
 # d log|L| / d log w = 5e4 at the crossover 1.00001, where |L| = 1 - 5.7e-8 (w known to 1.1e-12 relative)
+@example(LoopCase("fo_commensurate", num=((2.355411393044064, 0.0),), den=((0.5, 2.5), (2.64950250806058, 1.5),
+                  (0.2, 0.0)), delay_s=0.0, kp=19.303738132965453, ki=0.01, lam=0.5))  # the rerun (06a517c)
 def test_rotating_by_the_phase_margin_puts_a_pole_on_the_axis(case):
     tally()
     got = _analyse(case)
@@ -158,12 +179,21 @@ def test_rotating_by_the_phase_margin_puts_a_pole_on_the_axis(case):
     def with_delay(t):
         return L.series(FractionalTF.from_terms([(1.0, 0)], [(1.0, 0)], delay_s=t))
 
-    try:
-        below, above = closed_loop_stability(with_delay(dm * (1 - EPS))), closed_loop_stability(with_delay(dm * (1 + EPS)))
-    except AutotuneError:
-        tally_filtered()
+    # a PM of 4e-4 deg (the rerun's (2.355/(0.5 s^2.5 + 2.65 s^1.5 + 0.2)) under 19.3 + 0.01/s^0.5): dm (1 -+ 1e-4)
+    # leaves the pole ~1e-10 from the axis, "marginal" within AXIS_TOL; the step is widened (x10, at most 3 times)
+    # while either side is reported on the axis, as for the gain margin (_counts_across)
+    for step in (EPS, 10 * EPS, 100 * EPS, 1000 * EPS):
+        if len(ratios) > 1 and ratios[1] < dm * (1 + 20 * step):
+            break
+        try:
+            below, above = (closed_loop_stability(with_delay(dm * (1 + sgn * step))) for sgn in (-1, 1))
+        except AutotuneError:
+            break
+        if below.axis_poles or above.axis_poles:
+            continue
+        assert below.stable and not above.stable, (case, dm, step, below, above)
         return
-    assert below.stable and not above.stable, (case, dm, below, above)
+    tally_filtered()
 
 
 @settings(max_examples=n_examples(200))
