@@ -63,7 +63,8 @@ def solve(solver: Solver, plain: PlainProblem, u0, options: Options) -> SolverRe
     j0 = float(np.max(plain.extras["member_f"](u)))
     scale = max(abs(j0), 1e-12)
     centre, half = j0, 2.0 * scale
-    step = None if options.initial_step is None else tuple(np.broadcast_to(options.initial_step, (plain.n,))) + (T_STEP,)
+    step = (None if options.initial_step is None
+            else tuple(np.broadcast_to(options.initial_step, (plain.n,))) + (T_STEP,))
     nfev, note = 0, ""
     for k in range(WIDENINGS + 1):
         ep = epigraph_problem(plain, centre - half, 2.0 * half, scale)

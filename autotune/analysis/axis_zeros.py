@@ -120,6 +120,16 @@ def _direct_axis_roots(q: QuasiPolynomial, tol: float) -> tuple[float, ...]:
     return tuple(float(v) for v in np.exp(np.array(out)))
 
 
+def term_magnitudes(q: QuasiPolynomial, w):
+    """The sum of the term magnitudes of ``q(jw)`` (delay-free; the scale its evaluation rounds to): a float for a
+    float ``w``, an array for an array."""
+    if np.ndim(w) == 0:
+        w = float(w)
+        return float(sum(abs(t.coef) * w**t.order for t in q.terms))
+    w = np.asarray(w, dtype=float)
+    return sum(abs(t.coef) * np.power(w, t.order) for t in q.terms)
+
+
 def relative_abs_at_log(q: QuasiPolynomial, x) -> np.ndarray:
     """``|Q(j e^x)|`` over the sum of its term magnitudes (delay-free Q), scaled: no overflow."""
     x = np.atleast_1d(np.asarray(x, dtype=float))

@@ -39,7 +39,7 @@ from autotune.analysis.delay_margins import MAX_DELAY_GRID, _off_axis_singularit
 from autotune.analysis.gain_ranges import format_ranges, gain_ranges, stable_or_undecided
 from autotune.analysis.axis_factors import cancel_common_axis_factors, deflate_axis_roots
 from autotune.analysis.notes import format_w
-from autotune.analysis.axis_zeros import AXIS_TOL, axis_roots, relative_abs_at_log
+from autotune.analysis.axis_zeros import AXIS_TOL, axis_roots, relative_abs_at_log, term_magnitudes
 from autotune.analysis.threads import blas_single_threaded
 from autotune.errors import AnalysisError, ModelError
 from autotune.models.fractional_tf import FractionalTF
@@ -146,13 +146,12 @@ def gain_crossovers(n0: QuasiPolynomial, d0: QuasiPolynomial, notes: list[str] |
                               "gain crossover(s)", notes if notes is not None else [])
     # divide both by the geometric mean of their largest coefficients: |N0|^2 and |D0|^2 are built
     # from squared coefficients, which underflow for a tiny gain (1e-200) and lose every crossover
-    orig = (n0, d0)
     c = math.sqrt(max(abs(t.coef) for t in n0.terms)) * math.sqrt(max(abs(t.coef) for t in d0.terms))
     # (the terms as cross_parts reads them: already merged and sorted, so no from_terms pass; an underflow adds 0)
-    n0, d0 = (SimpleNamespace(terms=tuple(Term(t.coef / c, t.order, t.delay_s) for t in x.terms)) for x in (n0, d0))
-    (an, pn), _ = cross_parts(n0, n0)
-    (ad, pd), _ = cross_parts(d0, d0)
-    x = _polished(positive_log_roots(an + [-c for c in ad], pn + pd), *orig)
+    ns, ds = (SimpleNamespace(terms=tuple(Term(t.coef / c, t.order, t.delay_s) for t in x.terms)) for x in (n0, d0))
+    (an, pn), _ = cross_parts(ns, ns)
+    (ad, pd), _ = cross_parts(ds, ds)
+    x = _polished(positive_log_roots(an + [-c for c in ad], pn + pd), n0, d0)
     return _representable(x, "gain crossover(s)", notes if notes is not None else [])
 
 
@@ -165,8 +164,9 @@ def _polished(x: np.ndarray, n0: QuasiPolynomial, d0: QuasiPolynomial, steps: in
     (|L| = 1 + 3.4e-6 there), 70 % of the distance to the zero off at 1e-7, and a spurious pair stood at w0 where
     |L| <= 0.5 throughout (no crossing at all). A step is taken while |h| is above a thousandth of what the
     evaluation resolves (a certified cell root at high degree is not moved by the rounding of the multiplied-out
-    sums), while it shrinks |h| and stays within 1e-6 of the root (bounded: ``steps``); a root is kept when ``|h| <= 1e-10 + 64 u (cond N0 + cond D0)`` there
-    (``cond``: the term magnitudes over the value, the evaluation's own rounding)."""
+    sums), while it shrinks |h| and stays within 1e-6 of the root (bounded: ``steps``); a root is kept when
+    ``|h| <= 1e-10 + 64 u (cond N0 + cond D0)`` there (``cond``: the term magnitudes over the value, the
+    evaluation's own rounding)."""
     kept = []
     for xi in np.asarray(x, dtype=float):
         w = math.exp(xi)
@@ -187,7 +187,7 @@ def _polished(x: np.ndarray, n0: QuasiPolynomial, d0: QuasiPolynomial, steps: in
             h = math.log(abs(n)) - math.log(abs(d))
             if h_best is not None and not abs(h) < abs(h_best):
                 break
-            cond = _scale_at(n0, w) / abs(n) + _scale_at(d0, w) / abs(d)
+            cond = term_magnitudes(n0, w) / abs(n) + term_magnitudes(d0, w) / abs(d)
             best, h_best, tol = cur, h, 1e-10 + 64 * 2.0**-53 * cond
             slope = w * ((nw / n) - (dw / d)).real
             if abs(h) <= 1e-3 * tol or slope == 0 or not math.isfinite(slope):  # resolved (or no slope to follow)
@@ -199,11 +199,6 @@ def _polished(x: np.ndarray, n0: QuasiPolynomial, d0: QuasiPolynomial, steps: in
         if h_best is None or abs(h_best) <= tol:
             kept.append(best)
     return np.array(kept, dtype=float)
-
-
-def _scale_at(q: QuasiPolynomial, w: float) -> float:
-    """The sum of the term magnitudes of ``q(jw)`` (delay-free)."""
-    return float(sum(abs(t.coef) * w**t.order for t in q.terms))
 
 
 def axis_singularities(n0: QuasiPolynomial, d0: QuasiPolynomial, notes: list[str] | None = None):
@@ -499,7 +494,8 @@ def _margins(loop: FractionalTF, sensitivity: bool) -> tuple[Margins, float | No
         lgc = _loop_at(loop, n0, d0, delay_s, wgc, notes, "gain crossovers") if wgc.size else np.empty(0, complex)
     pm_all = np.remainder(np.angle(lgc, deg=True), 360.0) - 180.0
     with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
-        gm_all = 1.0 / np.abs(_loop_at(loop, n0, d0, delay_s, wpc, notes, "phase crossovers")) if wpc.size else np.empty(0)
+        gm_all = (1.0 / np.abs(_loop_at(loop, n0, d0, delay_s, wpc, notes, "phase crossovers")) if wpc.size
+                  else np.empty(0))
     gm_all = np.where(np.isnan(gm_all), np.inf, gm_all)  # |L| underflows beyond ~1e150 rad/s: GM is inf
 
     if gm_all.size and not np.isinf(gm_all).all():
@@ -542,7 +538,8 @@ def _margins(loop: FractionalTF, sensitivity: bool) -> tuple[Margins, float | No
     if poles_w.size:  # what a GM means here: the gains k > 0 that keep k L stable
         ranges = gain_ranges(full, gm_all, tail)
         notes.append("gains k > 0 with k L closed-loop stable: " + format_ranges(ranges, tail))
-    elif full.hidden_origin_order > 0 or (np.isfinite(gm_all).sum() < MAX_RANGE_TESTS and not stable_or_undecided(full)):
+    elif full.hidden_origin_order > 0 or (np.isfinite(gm_all).sum() < MAX_RANGE_TESTS
+                                          and not stable_or_undecided(full)):
         try:  # an unstable loop: is any gain k > 0 stable? (one exact test per interval between crossing gains)
             ranges = gain_ranges(full, gm_all, tail)
         except (AnalysisError, ModelError) as exc:

@@ -97,11 +97,6 @@ def _wrap(a):
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
-def _scale(q: QuasiPolynomial, w) -> np.ndarray:
-    w = np.asarray(w, dtype=float)
-    return sum(abs(t.coef) * np.power(w, t.order) for t in q.terms)
-
-
 def _low_term(q: QuasiPolynomial) -> tuple[float, float]:
     """(order, coefficient) of Q near s = 0 (delays -> 1)."""
     a = q.lowest_order
@@ -205,8 +200,8 @@ def indented_arg_increment(q: QuasiPolynomial, w_axis) -> float:
     for w in sorted(float(v) for v in w_axis):
         r = 1e-4 * w
         if w - r <= w_prev:
-            raise AnalysisError(f"zeros of the characteristic function on the axis at w = {w_prev:.6g} and {w:.6g} rad/s "
-                                "are too close to indent around")
+            raise AnalysisError(f"zeros of the characteristic function on the axis at w = {w_prev:.6g} and "
+                                f"{w:.6g} rad/s are too close to indent around")
         total += arg_increment(q, w_prev, w - r)[0]
         total += float(np.sum(_wrap(np.diff(np.angle(_scaled_value(q, 1j * w + r * np.exp(1j * theta)))))))
         w_prev = w + r
@@ -217,7 +212,8 @@ def _scaled_value(q: QuasiPolynomial, s: np.ndarray) -> np.ndarray:
     """``Q(s)`` (delay-free) divided by its largest term magnitude: its phase without overflow (|s| ~ 1e88)."""
     ls = np.log(np.asarray(s, dtype=complex))
     e = np.array([math.log(abs(t.coef)) + t.order * ls for t in q.terms])
-    return (np.array([math.copysign(1.0, t.coef) for t in q.terms])[:, None] * np.exp(e - e.real.max(axis=0))).sum(axis=0)
+    signs = np.array([math.copysign(1.0, t.coef) for t in q.terms])
+    return (signs[:, None] * np.exp(e - e.real.max(axis=0))).sum(axis=0)
 
 
 def _log_value(q: QuasiPolynomial, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -396,7 +392,7 @@ def _delayed_arg_increment_grid(n: QuasiPolynomial, d: QuasiPolynomial) -> tuple
         raise AnalysisError("phase of the characteristic function could not be resolved on the imaginary axis")
     qv = track(grid)
     if dc is None:
-        on_axis = bool(np.any(np.abs(qv) <= AXIS_TOL * _scale(q, grid)))
+        on_axis = bool(np.any(np.abs(qv) <= AXIS_TOL * az.term_magnitudes(q, grid)))
         mid = float(np.sum(_wrap(np.diff(np.angle(qv)))))
         start = _wrap(np.angle(qv[0]) - _direction(a_lo, c_lo))
     else:  # |1 + L| at rounding level of its two terms: a closed-loop pole on the axis
@@ -474,7 +470,8 @@ def closed_loop_stability(loop: FractionalTF) -> StabilityVerdict:
 @functools.lru_cache(maxsize=256)
 def _closed_loop_stability(loop: FractionalTF) -> StabilityVerdict:
     loop.require_proper("loop L")
-    q = characteristic(loop.reduced)  # the reduced 1 + L is counted; a cancelled s^h is said below
+    reduced = loop.reduced
+    q = characteristic(reduced)  # the reduced 1 + L is counted; a cancelled s^h is said below
     if q.is_zero:
         raise ModelError("1 + L is identically zero")
     notes = []
@@ -502,7 +499,7 @@ def _closed_loop_stability(loop: FractionalTF) -> StabilityVerdict:
                   else "argument principle, adaptive grid (several dead times)")
     else:
         q_axis = axis_roots(q)
-        clean = cancelled_to_rounding(q, loop.reduced.den, loop.reduced.num)
+        clean = cancelled_to_rounding(q, reduced.den, reduced.num)
         marginal = None
         if clean is not q:  # a coefficient of D + N that is the rounding of its parts: decide on the others
             extra = axis_roots(clean)
@@ -526,7 +523,8 @@ def _closed_loop_stability(loop: FractionalTF) -> StabilityVerdict:
         method = "argument principle, exact axis crossings"
     z = (-2.0 * delta + (a_hi - a_lo) * math.pi) / (2 * math.pi)
     if not math.isfinite(z) or abs(z - round(z)) > 0.05:
-        raise AnalysisError(f"winding count {z:.3f} is not an integer; the closed loop is too close to marginal to decide")
+        raise AnalysisError(f"winding count {z:.3f} is not an integer; the closed loop is too close to marginal "
+                            "to decide")
     if a_lo > 0:
         on_axis = True
         notes.append("Q(0) = 0: a closed-loop pole at the branch point s = 0")
