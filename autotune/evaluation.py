@@ -17,7 +17,7 @@ import numpy as np
 
 
 from autotune.analysis.margins import Margins, margins
-from autotune.analysis.metrics import ise_parseval, metric_step_s, peak_abs, response_metrics
+from autotune.analysis.metrics import ise_parseval, metric_step_s, response_metrics, response_peak
 from autotune.analysis.sbl import Tester, boundary_curves, boundary_distance
 from autotune.analysis.search_peak import search_peak_u
 from autotune.analysis.simulate import simulate
@@ -149,8 +149,8 @@ def peak_resampled(g, c: FOPID, horizon_s: float, resp, rm):
     _PEAK_SAMPLES_MAX samples) up to just past each sampled peak: between samples the peak of a fast loop is
     higher (3.0114 % against 3 % sampled at 2 ms on 10/(s + 4) e^-0.01s under a FO-PI, the long profile's
     case; the sampled maximum's error falls as dt^2, 256x here; the parabola through the finest peak's
-    neighbours takes it further), and a kink of u at the dead time (on the grid: :func:`certify_step_s`) is
-    over-estimated by the parabola 16x less."""
+    neighbours takes it further, but never across a kink of the dead time: on the grid (:func:`certify_step_s`),
+    a peak there is the sample, exact)."""
     from autotune.analysis.timeresp import reference_response
 
     t = resp.t_s
@@ -175,7 +175,7 @@ def peak_resampled(g, c: FOPID, horizon_s: float, resp, rm):
     out = {}
     for name, (sampled, _) in peaks.items():
         fx = getattr(fine, name)
-        peak = peak_abs(np.clip(fx, 0.0, None) if name == "y" else fx)  # the finer samples' peak, parabola-refined
+        peak = response_peak(fine, np.clip(fx, 0.0, None) if name == "y" else fx)  # refined, kinks not crossed
         out[name] = max(peak, sampled) if name == "y" else peak
     if "y" in out:
         rm = dataclasses.replace(rm, overshoot_pct=max(0.0, 100.0 * (out["y"] - 1.0)))

@@ -189,7 +189,8 @@ def reference_delayed(loop: FractionalTF, q: QuasiPolynomial, sig: _Signals, whi
     if est > 1e-8:
         notes.append(f"inverse Laplace self-check disagrees by {est:.2g}: treat with care")
     return TimeResponse(t, r, out["y"], out["u"], out["e"], which,
-                        "reference (method of steps: delay-free inversions, dead time exact)", None, est, tuple(notes))
+                        "reference (method of steps: delay-free inversions, dead time exact)", None, est, tuple(notes),
+                        kink_period_s=tau)
 
 
 def _terms_for(beta1: float, rho: float, smooth: float, n_kinks: int) -> int:

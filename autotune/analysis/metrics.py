@@ -311,21 +311,78 @@ def response_metrics(resp: TimeResponse) -> ResponseMetrics:
         settling = float(t[outside[-1] + 1])
     return ResponseMetrics(
         resp.input, resp.horizon_s, iae, ise, itae, itse, overshoot, rise, settling,
-        peak_abs(u), float(np.sum(np.abs(np.diff(u)))), resp.method,
+        response_peak(resp, u), float(np.sum(np.abs(np.diff(u)))), resp.method,
     )
 
 
-def peak_abs(x: np.ndarray) -> float:
-    """``max |x|`` of a sampled smooth signal: the largest sample, refined by the parabola
-    through it and its neighbours (so a coarse grid does not miss the peak by O(h))."""
-    a = np.abs(x)
+def peak_abs(x: np.ndarray, dt_s: float | None = None, kink_period_s: float | None = None, first: int = 0) -> float:
+    """``max |x|`` of a signal sampled at step ``dt_s`` (``x[0]`` at t = ``first * dt_s``): the largest sample, refined by the parabola
+    through it and its neighbours where the signal is smooth (so a coarse grid does not miss the peak by O(h)).
+
+    A loop with dead time has kinks (a derivative jumps) at the multiples of it (``kink_period_s``), and its
+    peak |u| often sits on one (u = Kp + Ki t^lam until y moves at t = tau). A parabola across a kink is not the
+    signal: on 1/(s + 4) e^{-0.01 s} under 10.68 + 20/s^0.909 it put 11.0013 for the exact u(tau) = 10.99778 at
+    1 ms. So no parabola spans a kink: on a sample, that sample (or a one-sided parabola whose vertex lies
+    beside it); between two samples, the higher of the two sides' parabolas extrapolated to it (each O(dt^3)
+    off where the side is smooth; a side that is not, e.g. Ki t^lam next to t = 0, errs low), never below the
+    largest sample."""
+    a = np.abs(np.asarray(x, dtype=float))
     i = int(np.argmax(a))
-    if 0 < i < len(a) - 1:
-        lo, mid, hi = a[i - 1], a[i], a[i + 1]
-        den = lo - 2 * mid + hi
-        if den < 0:
-            return float(mid - 0.125 * (hi - lo) ** 2 / den)
+    n = len(a)
+    if kink_period_s is not None and dt_s is not None and kink_period_s > 0 and n > 2:
+        ratio = kink_period_s / dt_s                   # kinks at k * ratio - first in units of samples, k >= 1
+        k = max(round((i + first) / ratio), 1)
+        p = k * ratio - first
+        if abs(p - i) < 1.0 and p > -1.0:
+            return float(_at_kink(a, i, p, ratio))
+    if 0 < i < n - 1:
+        return float(_parabola_peak(a, i - 1) or a[i])
     return float(a[i])
+
+
+def _parabola_peak(a: np.ndarray, j: int, within: tuple[float, float] | None = None) -> float | None:
+    """The vertex value of the parabola through samples j, j+1, j+2 when it is a maximum (and, given
+    ``within = (lo, hi)`` in sample units, only when the vertex lies there)."""
+    if j < 0 or j + 2 >= len(a):
+        return None
+    lo, mid, hi = a[j], a[j + 1], a[j + 2]
+    den = lo - 2 * mid + hi
+    if not den < 0:
+        return None
+    offset = 0.5 * (lo - hi) / den                    # the vertex at j + 1 + offset
+    if within is not None and not within[0] <= j + 1 + offset <= within[1]:
+        return None
+    return float(mid - 0.125 * (hi - lo) ** 2 / den)
+
+
+def _at_kink(a: np.ndarray, i: int, p: float, ratio: float | None = None) -> float:
+    """The peak near the largest sample i when a kink lies at p (sample units, |p - i| < 1; the kinks
+    ``ratio`` samples apart), from each side's samples up to the next kink."""
+    n = len(a)
+    if abs(p - i) <= 1e-6:                            # on the sample: it, or a smooth side's own vertex beside it
+        sides = [_parabola_peak(a, i, (i, i + 1)), _parabola_peak(a, i - 2, (i - 1, i))]
+        return max([a[i]] + [v for v in sides if v is not None])
+    lo = int(math.floor(p))                           # between samples lo and lo + 1
+    gap = p if ratio is None else ratio               # the kinks before and after lie this far away (or t = 0)
+    left = a[max(lo - 2, int(math.ceil(p - gap - 1e-9)), 0):lo + 1][::-1]
+    right = a[lo + 1:min(lo + 4, int(math.floor(p + gap + 1e-9)) + 1, n)]
+    ends = [_extrapolated(side, d) for side, d in ((left, p - lo), (right, lo + 1 - p)) if len(side) >= 2]
+    return max([a[i]] + ends)
+
+
+def _extrapolated(side: np.ndarray, d: float) -> float:
+    """The polynomial through the samples ``side`` (nearest first, at 0, -1, -2) at ``d`` (0 < d < 1) beyond the
+    nearest: a line through two, a parabola through three (error O(dt^3) on a smooth side)."""
+    if len(side) >= 3:
+        f0, f1, f2 = side[:3]
+        return float(f0 + d * (f0 - f1) + 0.5 * d * (d + 1.0) * (f0 - 2.0 * f1 + f2))
+    return float(side[0] + d * (side[0] - side[1]))
+
+
+def response_peak(resp: TimeResponse, x: np.ndarray) -> float:
+    """:func:`peak_abs` of one signal of ``resp`` (its step and its kinks)."""
+    t = resp.t_s
+    return peak_abs(x, float(t[1] - t[0]) if t.size > 1 else None, resp.kink_period_s)
 
 
 #: the search's peak |u| refines the first ``PEAK_WINDOW_STEPS`` steps of its grid by ``PEAK_REFINE`` (a
@@ -352,7 +409,7 @@ def search_peak_abs(plant: FractionalTF, controller: FOPID, resp: TimeResponse) 
       back-off.
     """
     if resp.input == "custom":
-        return peak_abs(resp.u)
+        return response_peak(resp, resp.u)
     return _refined_peak(plant, controller, resp.input, resp.t_s, resp.u)
 
 
@@ -364,6 +421,7 @@ def _refined_peak(plant: FractionalTF, controller: FOPID, which: str, t: np.ndar
     if n < 2:
         return peak_abs(u)
     h = float(t[1] - t[0])
+    tau = plant.split_delay()[2] or None
     i_top = int(np.argmax(np.abs(u)))
     w = min(max(PEAK_WINDOW_STEPS, i_top + 2 if i_top <= PEAK_WINDOW_STEPS else 0), n)
     m = PEAK_REFINE
@@ -371,15 +429,15 @@ def _refined_peak(plant: FractionalTF, controller: FOPID, which: str, t: np.ndar
     with np.errstate(over="ignore", invalid="ignore"):
         _, uf, ef, _ = stepping_linear(plant, controller, which, tf)
     if not (np.all(np.isfinite(uf)) and np.all(np.isfinite(ef))):
-        return peak_abs(u)   # a response that overflows has no peak to refine (an unstable loop)
+        return peak_abs(u, h, tau)   # a response that overflows has no peak to refine (an unstable loop)
     common = min(len(uf[::m]), w + 1)
     disc = float(np.max(np.abs(uf[::m][:common] - u[:common])))
     allowance = disc / (m - 1)
     e_max = max(abs(float(ef[0])), abs(float(ef[1]))) + abs(float(ef[1] - ef[0]))
     kp, ki, lam = abs(controller.kp), abs(controller.ki), controller.lam
     first = (kp + (ki * float(tf[1]) ** lam / math.gamma(1.0 + lam) if ki else 0.0)) * e_max
-    window = peak_abs(uf[1:]) + allowance
-    rest = peak_abs(u[w:]) if n > w else 0.0
+    window = peak_abs(uf[1:], h / m, tau, first=1) + allowance
+    rest = peak_abs(u[w:], h, tau, first=w) if n > w else 0.0
     return float(max(first, window, rest))
 
 

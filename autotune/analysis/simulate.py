@@ -58,7 +58,8 @@ def simulate(plant: FractionalTF, controller: FOPID, which: str = "setpoint", t_
                                             signals)
             label += f"; u in [{lo:g}, {hi:g}], anti-windup {anti_windup}"
     t, r, y, u, e, more = finite_prefix(t, r, y, u, e, _unstable(plant, controller))
-    return TimeResponse(t, r, y, u, e, which, label, None, None, notes + more, w_fast)
+    delay = plant.split_delay()[2]
+    return TimeResponse(t, r, y, u, e, which, label, None, None, notes + more, w_fast, delay if delay > 0 else None)
 
 
 def check_step(plant: FractionalTF, controller: FOPID, dt_s: float) -> float:

@@ -46,6 +46,9 @@ class TimeResponse:
     notes: tuple[str, ...] = field(default=())
     #: a bound on the loop's fastest closed-loop mode (rad/s), when known: metrics check the step against it
     fastest_mode_rad_s: float | None = None
+    #: the loop's dead time, when it has one: the signals' derivatives may jump at its multiples (kinks), where
+    #: a peak is not refined by a parabola (:func:`autotune.analysis.metrics.peak_abs`)
+    kink_period_s: float | None = None
 
     def __post_init__(self):
         for name in ("t_s", "r", "y", "u", "e"):

@@ -26,7 +26,7 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import quad
 
-from autotune.analysis.metrics import metric_step_s, peak_abs
+from autotune.analysis.metrics import metric_step_s, response_peak
 from autotune.analysis.simulate import simulate
 from autotune.analysis.stability import characteristic, closed_loop_stability, matignon
 from autotune.analysis.timeresp import reference_response
@@ -105,29 +105,44 @@ def _grid_margins(L):
 
 
 def _ise_quad(L) -> float:
-    """(1/pi) int_0^inf |E(jw)|^2 dw, E = 1/(s (1 + L)), by quad on x = log w in pieces."""
+    """(1/pi) int_0^inf |E(jw)|^2 dw, E = 1/(s (1 + L)), on x = log w in pieces: Gauss-Legendre with 40 and
+    80 nodes on each piece (vectorised), scipy's quad where the two disagree (a sharp resonance)."""
     def f(x):
-        w = math.exp(x)
-        e = 1.0 / (1j * w * (1.0 + complex(L.freqresp(w))))
-        return abs(e) ** 2 * w
+        w = np.exp(np.asarray(x, dtype=float))
+        e = 1.0 / (1j * w * (1.0 + L.freqresp(w)))
+        return np.abs(e) ** 2 * w
 
     # x over [-120, 120], plus the power-law tails beyond (an FO error's low-frequency integrand
     # decays only like w^(2 lam - 1)), fitted on the last 10 units of x
     edges = np.concatenate([np.arange(-120.0, -20.0, 5.0), np.arange(-20.0, 20.0, 1.0), np.arange(20.0, 121.0, 5.0)])
+    a, b = edges[:-1, None], edges[1:, None]
+    rules = []
+    for n in (40, 80):
+        z, wt = np.polynomial.legendre.leggauss(n)
+        with np.errstate(all="ignore"):
+            vals = f((0.5 * (a + b) + 0.5 * (b - a) * z).ravel()).reshape(a.size, n)
+        rules.append(0.5 * (b - a).ravel() * (vals @ wt))
+    coarse, fine = rules
+    if not np.all(np.isfinite(fine)):
+        return math.inf
+    scale = float(np.sum(np.abs(fine)))
     total = 0.0
-    for a, b in zip(edges[:-1], edges[1:]):
-        total += quad(f, a, b, epsabs=0.0, epsrel=1e-12, limit=200)[0]
-    k_lo = (math.log(f(-110.0)) - math.log(f(-120.0))) / 10.0
-    k_hi = (math.log(f(120.0)) - math.log(f(110.0))) / 10.0
+    for lo, hi, c, v in zip(edges[:-1], edges[1:], coarse, fine):
+        ok = abs(c - v) <= 1e-13 * scale
+        total += v if ok else quad(lambda x: float(f(x)), lo, hi, epsabs=0.0, epsrel=1e-12, limit=200)[0]
+    k_lo = (math.log(float(f(-110.0))) - math.log(float(f(-120.0)))) / 10.0
+    k_hi = (math.log(float(f(120.0))) - math.log(float(f(110.0)))) / 10.0
     if k_lo <= 0 or k_hi >= 0:
         return math.inf
-    return (total + f(-120.0) / k_lo - f(120.0) / k_hi) / math.pi
+    return (total + float(f(-120.0)) / k_lo - float(f(120.0)) / k_hi) / math.pi
 
 
 @settings(max_examples=n_examples(200, long=3000, dev=5))
 @given(loop_cases(kinds=KINDS), specs())
 @example(LoopCase("rational_delay", num=((10.0, 0.0),), den=((1.0, 1.0), (4.0, 0.0)), delay_s=0.01, kp=1.0, ki=1.0,
                   lam=1.0), ("fopi", (("overshoot_pct", "<=", 3.0),)))  # long profile: stepping at 1 ms said 3.0114 %
+@example(LoopCase("rational_delay", num=((1.0, 0.0),), den=((1.0, 1.0), (4.0, 0.0)), delay_s=0.01, kp=1.0, ki=1.0,
+                  lam=1.0), ("fopi", (("u_peak_setpoint", "<=", 11.0),)))  # seed 1: a parabola across u's kink at tau
 def test_every_feasible_design_passes_an_independent_check(case, spec):
     tally()
     family, cons = spec
@@ -173,7 +188,7 @@ def test_every_feasible_design_passes_an_independent_check(case, spec):
                 if not resp:
                     continue
                 if metric == "u_peak_setpoint":
-                    got = peak_abs(resp.u)
+                    got = response_peak(resp, resp.u)   # no parabola across a kink of the dead time
                     assert got <= bound * (1 + rtol), (case, spec, c, resp.method, "u_peak", got)
                 else:
                     got = max(0.0, 100.0 * (float(np.max(resp.y)) - 1.0))
