@@ -200,14 +200,27 @@ def run_all(path: Path, jobs: int = 2, reference: bool = True, out=sys.stdout) -
     else:
         results = (tune_case(*c, fam, reference) for c, fam in todo)
     n = len(done)
+    code = _code()
     with path.open("a") as f:
         for row in results:
-            f.write(json.dumps(row) + "\n")
+            f.write(json.dumps({**row, "code": code}) + "\n")
             f.flush()
             os.fsync(f.fileno())
             n += 1
             _progress(row, out, f"[{n}/{total}] ")
     return read_rows(path)
+
+
+def _code() -> str:
+    """The short commit hash of the code that runs (rows name it: a resumed batch may span commits)."""
+    import subprocess
+
+    try:
+        r = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=Path(__file__).resolve().parent,
+                           capture_output=True, text=True, timeout=5)
+        return r.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
 
 
 def table(rows: list[dict], reference: bool, title_note: str = "") -> str:
@@ -226,7 +239,11 @@ def table(rows: list[dict], reference: bool, title_note: str = "") -> str:
         lines.append(f"| {r['family']} | {r['plant']} | {r['delay_s']:g} | {r['controller']} | {_f(r['ise'], '.6g')} | "
                      f"{r['feasible']} | {_f(r['gap_pct'], '.3f')} | {_f(r['evaluations'], 'd')} | "
                      f"{_f(r['wall_s'], '.2f')} | {_f(r.get('cpu_s'), '.2f')} | {design} |")
+    codes = sorted({r.get("code", "before 2026-12-24 (not recorded)") for r in rows})
     ok = [r for r in rows if r["feasible"]]
+    lines += ["", "Rows from runs on: " + ", ".join(
+        f"{c} ({sum(1 for r in rows if r.get('code', 'before 2026-12-24 (not recorded)') == c)} tunes)"
+        for c in codes) + "."]
     gaps = [r["gap_pct"] for r in ok if r["gap_pct"] is not None]
     lines += ["", f"Certified designs: {len(ok)} of {len(rows)} tunes."]
     errors = [r for r in rows if r.get("error")]
