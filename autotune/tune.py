@@ -172,6 +172,32 @@ def _scaled_steps(plain: PlainProblem, u0, opts: Options, fraction: float = 0.3)
     return dataclasses.replace(opts, initial_step=tuple(step))
 
 
+#: first-step fractions of the reruns from the best feasible search point when a local run ends infeasible
+FEASIBLE_RERUN_STEPS = (0.1, 0.03)
+
+
+def _rerun_from_feasible(s, plain: PlainProblem, stats: SearchStats, r, u0, opts: Options):
+    """``(answer, evaluations)``: a local run that ended outside the constraints (at search fidelity), or that
+    returned its start ``u0`` (no feasible point better than it seen), is run again from the best search point
+    that met them, with a smaller first step each time (FEASIBLE_RERUN_STEPS). COBYLA's linear models of a kinked
+    constraint (max|S| with dead time) can step out of the feasible set and stall outside it: on
+    e^-s/(0.05 s + 1) under Ms <= 1.4 (the AMIGO batch's P1, T = 0.05) the FO-PI run from the SBL start
+    (ISE 1.4919) stalled at Ms = 1.453 and returned the start, 4 % above the multistart reference; rerun at a
+    third of the step it ends feasible at 1.42747."""
+    if "local" not in s.capabilities:
+        return r, 0
+    extra = 0
+    for fraction in FEASIBLE_RERUN_STEPS:
+        done = np.all(np.isfinite(r.x)) and np.all(plain.g(r.x) <= 1e-9) and not np.array_equal(r.x, u0)
+        if stats.best is None or done:
+            break
+        u0 = np.asarray(stats.best[1], dtype=float)
+        again = epigraph.solve(s, plain, u0, _scaled_steps(plain, u0, opts, fraction))
+        extra += again.nfev
+        r = dataclasses.replace(again, nfev=r.nfev + again.nfev)
+    return r, extra
+
+
 #: reruns of the search with a back-off raised where the certificate rejected the search's answer
 MAX_RECALIBRATIONS = 2
 
@@ -335,6 +361,8 @@ def _tune(problem: Problem, solver: str, family, seed: int, starts: int, options
                 r = dataclasses.replace(again, nfev=r.nfev + again.nfev)
             if not gained:
                 break
+        r, extra = _rerun_from_feasible(s, plain, stats, r, u0, opts)
+        nfev += extra
         if polish:
             first = r
             r = epigraph.solve(get_solver(polish), plain, r.x, opts)

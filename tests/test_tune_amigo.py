@@ -28,6 +28,7 @@ SAMPLE = [  # (family, plant, controller)
     ("P5", "a=0.5", "pi"),          # four fast poles
     ("P7", "T=5,L1=0.3", "fopi"),   # an FO-PI with dead time
     ("P3", "T=0.5", "fopi"),        # three poles (the paper's P3, no dead time)
+    ("P1", "T=0.05", "fopi"),       # COBYLA stalled outside Ms <= 1.4 and returned its start (4 % high): rerun
 ]
 
 
