@@ -316,8 +316,9 @@ def response_metrics(resp: TimeResponse) -> ResponseMetrics:
 
 
 def peak_abs(x: np.ndarray, dt_s: float | None = None, kink_period_s: float | None = None, first: int = 0) -> float:
-    """``max |x|`` of a signal sampled at step ``dt_s`` (``x[0]`` at t = ``first * dt_s``): the largest sample, refined by the parabola
-    through it and its neighbours where the signal is smooth (so a coarse grid does not miss the peak by O(h)).
+    """``max |x|`` of a signal sampled at step ``dt_s`` (``x[0]`` at t = ``first * dt_s``): the largest sample,
+    refined by the parabola through it and its neighbours where the signal is smooth (so a coarse grid does not
+    miss the peak by O(h)).
 
     A loop with dead time has kinks (a derivative jumps) at the multiples of it (``kink_period_s``), and its
     peak |u| often sits on one (u = Kp + Ki t^lam until y moves at t = tau). A parabola across a kink is not the
@@ -355,7 +356,7 @@ def _parabola_peak(a: np.ndarray, j: int, within: tuple[float, float] | None = N
     return float(mid - 0.125 * (hi - lo) ** 2 / den)
 
 
-def _at_kink(a: np.ndarray, i: int, p: float, ratio: float | None = None) -> float:
+def _at_kink(a: np.ndarray, i: int, p: float, ratio: float) -> float:
     """The peak near the largest sample i when a kink lies at p (sample units, |p - i| < 1; the kinks
     ``ratio`` samples apart), from each side's samples up to the next kink."""
     n = len(a)
@@ -363,9 +364,8 @@ def _at_kink(a: np.ndarray, i: int, p: float, ratio: float | None = None) -> flo
         sides = [_parabola_peak(a, i, (i, i + 1)), _parabola_peak(a, i - 2, (i - 1, i))]
         return max([a[i]] + [v for v in sides if v is not None])
     lo = int(math.floor(p))                           # between samples lo and lo + 1
-    gap = p if ratio is None else ratio               # the kinks before and after lie this far away (or t = 0)
-    left = a[max(lo - 2, int(math.ceil(p - gap - 1e-9)), 0):lo + 1][::-1]
-    right = a[lo + 1:min(lo + 4, int(math.floor(p + gap + 1e-9)) + 1, n)]
+    left = a[max(lo - 2, int(math.ceil(p - ratio - 1e-9)), 0):lo + 1][::-1]   # back to the kink before (or t = 0)
+    right = a[lo + 1:min(lo + 4, int(math.floor(p + ratio + 1e-9)) + 1, n)]  # on to the next
     ends = [_extrapolated(side, d) for side, d in ((left, p - lo), (right, lo + 1 - p)) if len(side) >= 2]
     return max([a[i]] + ends)
 
