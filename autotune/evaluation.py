@@ -17,6 +17,7 @@ import numpy as np
 
 
 from autotune.analysis.margins import Margins, margins
+from autotune.analysis.search_ise import search_ise
 from autotune.analysis.metrics import ise_parseval, metric_step_s, response_metrics, response_peak
 from autotune.analysis.sbl import Tester, boundary_curves, boundary_distance
 from autotune.analysis.search_peak import search_peak_u
@@ -91,7 +92,8 @@ def metric_value(name: str, problem: Problem, c: FOPID, m: Margins, cache: dict,
     if name == "delay_margin_s":
         return m.delay_margin_s
     if name in ("ise_setpoint", "ise_load"):
-        return ise_parseval(g, c, name.split("_")[1], fast=fidelity == "search")
+        which = name.split("_")[1]
+        return search_ise(g, c, which) if fidelity == "search" else ise_parseval(g, c, which)
     which = "load" if name.endswith("_load") else "setpoint"
     if fidelity == "search" and name == "u_peak_" + which:  # over a window proved to hold the peak
         return search_peak_u(g, c, which, problem.horizon_s, _SEARCH_DT_S)

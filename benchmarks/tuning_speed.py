@@ -72,7 +72,7 @@ def _median_ms(fn, items, cpu: list | None = None) -> float:
 
 def _per_metric(problem) -> dict:
     from autotune.analysis.margins import margins
-    from autotune.analysis.metrics import ise_parseval
+    from autotune.analysis.search_ise import search_ise
     from autotune.analysis.stability import closed_loop_stability
     from autotune.evaluation import evaluate, metric_value
     from autotune.models.controllers import loop
@@ -85,7 +85,7 @@ def _per_metric(problem) -> dict:
             for j, k in enumerate(("stability", "margins", "ise", "u_peak", "boundary_distance", "search_eval"))}
     out["stability"] = _median_ms(lambda c: closed_loop_stability(loop(c, g)), sets["stability"])
     out["margins"] = _median_ms(lambda c: margins(loop(c, g), sensitivity=False), sets["margins"])
-    out["ise"] = _median_ms(lambda c: ise_parseval(g, c, "setpoint", fast=True), sets["ise"])
+    out["ise"] = _median_ms(lambda c: search_ise(g, c, "setpoint"), sets["ise"])
 
     def upeak(c):
         m = margins(loop(c, g), sensitivity=False)
@@ -191,7 +191,7 @@ def table(runs: list[dict], total_s: float) -> str:
         "|---|---:|",
     ]
     names = {"stability": "closed-loop stability (winding)", "margins": "margins (all crossings)",
-             "ise": "ISE (Parseval, search quadrature)", "u_peak": "peak |u| (stepping, search grid)",
+             "ise": "ISE (Parseval, search quadrature on the plant's cached grid)", "u_peak": "peak |u| (stepping, search grid)",
              "boundary_distance": "distance to the stability boundary", "search_eval": "one whole search evaluation"}
     for k, label in names.items():
         lines.append(f"| {label} | {_med([x['per_metric_ms'][k] for x in runs]):.2f} |")

@@ -143,6 +143,10 @@ def _ise_quad(L) -> float:
                   lam=1.0), ("fopi", (("overshoot_pct", "<=", 3.0),)))  # long profile: stepping at 1 ms said 3.0114 %
 @example(LoopCase("rational_delay", num=((1.0, 0.0),), den=((1.0, 1.0), (4.0, 0.0)), delay_s=0.01, kp=1.0, ki=1.0,
                   lam=1.0), ("fopi", (("u_peak_setpoint", "<=", 11.0),)))  # seed 1: a parabola across u's kink at tau
+@example(LoopCase("unstable", num=((-11.220184543019636, 2.0), (-12.747695935019644, 1.0), (-6.2469092703993345, 0.0)),
+                  den=((1.0, 2.0), (-1.3302325855917054, 1.0), (1.3757976598488775, 0.0)), delay_s=0.0,
+                  kp=7.083058004153292, ki=9.57355873986874, lam=1.0),
+         ("fopi", (("ms", "<=", 2.3), ("u_peak_setpoint", "<=", 10.613358267886055))))  # long: the stepping refused
 def test_every_feasible_design_passes_an_independent_check(case, spec):
     tally()
     family, cons = spec
@@ -179,7 +183,12 @@ def test_every_feasible_design_passes_an_independent_check(case, spec):
                 h = metric_step_s(p.plant, c, horizon, 1e-3)  # the certificate's step: fast loops need a finer one
                 # the stepping at h / 4: at h its own error (order 2) passes 1e-4 on fast loops (overshoot 3.0114 %
                 # at h = 1 ms, 3.00010 at 0.1 ms, 2.99996 at 0.01 ms on the long profile's case below)
-                resp_step = simulate(p.plant, c, "setpoint", horizon, h / 4, "stepping")
+                # the stepping refuses where its rounding would pass its limit (an open-loop unstable plant over
+                # 20 s): the reference alone judges then
+                try:
+                    resp_step = simulate(p.plant, c, "setpoint", horizon, h / 4, "stepping")
+                except AutotuneError:
+                    resp_step = False
                 try:
                     resp_ref = reference_response(p.plant, c, "setpoint", horizon, h)
                 except AutotuneError:

@@ -1,0 +1,123 @@
+"""The search's ISE of a step: Parseval on the plant's frequency response cached on a decade grid.
+
+The certificate's ISE (:func:`autotune.analysis.metrics.ise_parseval`) builds the loop's quasi-polynomials,
+scales them and integrates the error spectrum term by term. Inside a search the plant is the same at every
+evaluation and only the controller moves, so here the plant's ``G(jw)`` is taken once per plant (by content)
+at the 12-point Gauss-Legendre nodes of every decade of w and of its two halves, and the integrand is formed
+from it and ``C(jw) = Kp + Ki (jw)^-lam`` directly:
+
+    |E(jw)|^2 w = |N(jw) / (1 + C G)|^2 / w,   N = 1 (setpoint, output), G (load)
+
+(E = N/(s (1 + C G)), the signals of :func:`autotune.analysis.timeresp._signals`). The band, the power-law
+tails and the splitting of a decade whose halves disagree with it are those of ``ise_parseval(fast=True)``;
+the same value to the search's tolerance (cross-checked against the certificate's quadrature in the tests).
+Where this form cannot be used (derivative action, a plant response outside 1e+-150 on the band, a band
+beyond the grid) the value is ``ise_parseval(fast=True)``'s.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+
+from autotune.analysis.metrics import _gl_panels, _tail_slope, ise_parseval
+from autotune.analysis.search_peak import _DECADES, _LN10, _plant_band
+from autotune.models.controllers import FOPID
+from autotune.models.fractional_tf import FractionalTF
+
+_GL12 = np.polynomial.legendre.leggauss(12)
+#: a decade is split where its halves disagree with it by more than this, relative to the whole integral
+SEARCH_ISE_REL_TOL = 1e-11
+#: the cached plant response is used only while it stays within these magnitudes on the decades integrated
+_G_RANGE = (1e-150, 1e150)
+
+
+def search_ise(plant: FractionalTF, controller: FOPID, which: str = "setpoint") -> float:
+    """ISE over 0..inf of the error of a unit step ``which`` (setpoint, load, output): see the module."""
+    if controller.kd != 0.0 or plant.den.has_delay or which not in ("setpoint", "load", "output"):
+        return ise_parseval(plant, controller, which, fast=True)
+    kp, ki, lam = controller.kp, controller.ki, controller.lam
+    rot = ki * complex(math.cos(lam * math.pi / 2), -math.sin(lam * math.pi / 2))
+    load = which == "load"
+
+    def spectrum(w, gg):
+        with np.errstate(all="ignore"):
+            loop = (kp + rot * w ** (-lam)) * gg
+            top = gg if load else 1.0
+            return np.abs(top / (1.0 + loop)) ** 2 / w
+
+    def g(x):
+        w = np.exp(np.asarray(x, dtype=float))
+        with np.errstate(all="ignore"):
+            gg = plant.num.at_jw(w) / plant.den.at_jw(w)
+        return spectrum(w, gg)
+
+    c_break = (abs(ki) / abs(kp)) ** (1.0 / lam) if (kp and ki and lam > 0) else math.nan
+    lo, hi = _plant_band(plant, (c_break,))
+    if not (1e-250 < lo and hi < 1e250):
+        return ise_parseval(plant, controller, which, fast=True)
+    x_lo, k_lo = _tail_slope(g, math.log(lo), -1.0, which)
+    x_hi, k_hi = _tail_slope(g, math.log(hi), +1.0, which)
+    if k_lo <= 1e-9 or k_hi >= -1e-9:
+        return math.inf
+    i0, i1 = math.floor(x_lo / _LN10) - _DECADES[0], math.ceil(x_hi / _LN10) - _DECADES[0]
+    if not 0 <= i0 < i1 <= _DECADES.size:
+        return ise_parseval(plant, controller, which, fast=True)
+    w, gg = (v[:, i0:i1] for v in _plant_nodes(plant))
+    mag = np.abs(gg)
+    if not (np.all(np.isfinite(mag)) and mag.min() >= _G_RANGE[0] and mag.max() <= _G_RANGE[1]):
+        return ise_parseval(plant, controller, which, fast=True)
+    vals = spectrum(w, gg)
+    whole = 0.5 * _LN10 * (vals[0] @ _GL12[1])
+    halves = 0.25 * _LN10 * ((vals[1] + vals[2]) @ _GL12[1])
+    if not np.all(np.isfinite(halves)):
+        return ise_parseval(plant, controller, which, fast=True)
+    x_a = (_DECADES[0] + i0) * _LN10
+    tol = SEARCH_ISE_REL_TOL * float(np.sum(np.abs(halves)))
+    bad = ~(np.abs(halves - whole) <= tol)
+    body = float(np.sum(halves[~bad]))
+    if bad.any():   # a decade whose halves disagree with it: its halves are split in turn (as the fast path)
+        k = np.nonzero(bad)[0]
+        lo_edge = x_a + k * _LN10
+        a = np.concatenate([lo_edge, lo_edge + 0.5 * _LN10])
+        halves_vals = 0.25 * _LN10 * np.concatenate([vals[1][k] @ _GL12[1], vals[2][k] @ _GL12[1]])
+        body += _refined(g, a, a + 0.5 * _LN10, halves_vals, tol)
+    x_b = (_DECADES[0] + i1) * _LN10
+    g_a, g_b = g(np.array([x_a, x_b]))
+    return (body + float(g_a / k_lo - g_b / k_hi)) / math.pi
+
+
+def _refined(g, a: np.ndarray, b: np.ndarray, whole: np.ndarray, tol: float, rounds: int = 10) -> float:
+    """The integral of g over the panels [a_i, b_i] whose 12-point values are ``whole``: each split while its
+    halves disagree with it by more than ``tol`` (absolute), at most ``rounds`` times."""
+    total = 0.0
+    for _ in range(rounds):
+        mid = 0.5 * (a + b)
+        left, right = _gl_panels(g, a, mid, _GL12), _gl_panels(g, mid, b, _GL12)
+        halves = left + right
+        bad = ~(np.abs(halves - whole) <= tol)
+        total += float(np.sum(halves[~bad]))
+        if not bad.any():
+            return total
+        a, b = np.concatenate([a[bad], mid[bad]]), np.concatenate([mid[bad], b[bad]])
+        whole = np.concatenate([left[bad], right[bad]])
+    return total + float(np.sum(halves[bad]))
+
+
+@functools.lru_cache(maxsize=32)   # by content: FractionalTF is hashable by value
+def _plant_nodes(plant: FractionalTF):
+    """``(w, G(jw))``, each of shape (3, decades, 12), at the 12-point Gauss-Legendre nodes (in log w) of every
+    decade of _DECADES ([0]) and of its lower ([1]) and upper ([2]) halves."""
+    a = _DECADES * _LN10
+    half = 0.5 * _LN10
+    nodes = np.array([(lo + span * (_GL12[0] + 1.0) / 2.0) for lo, span in
+                      ((a[:, None], _LN10), (a[:, None], half), (a[:, None] + half, half))])
+    w = np.exp(nodes)
+    with np.errstate(all="ignore"):
+        gg = plant.num.at_jw(w.ravel()) / plant.den.at_jw(w.ravel())
+    return w, gg.reshape(w.shape)
+
+
+__all__ = ["search_ise", "SEARCH_ISE_REL_TOL"]

@@ -1,0 +1,64 @@
+"""The search's ISE on the cached plant grid (:mod:`autotune.analysis.search_ise`) against the certificate's.
+
+Two independent quadratures of the same Parseval integral: the search's 12-point Gauss-Legendre on whole decades
+of a per-plant grid (G(jw) cached, the controller applied to it), against the certificate's adaptive 20-point
+rule on the loop's quasi-polynomials (scipy's quad where that does not converge). Over random loops of every
+kind (rational with and without dead time, high degree, FO commensurate and not, open-loop unstable, integrating)
+and the three inputs, on stable loops: equal to 1e-9 relative, both infinite together. A tail that the power
+law does not describe, a split decade, a fallback: any of them wrong shows here.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from autotune.analysis import search_ise as si
+from autotune.analysis.metrics import ise_parseval
+from autotune.analysis.stability import closed_loop_stability
+from autotune.errors import AutotuneError
+from autotune.io.problem_file import load_problem
+from autotune.models.controllers import FOPID
+from autotune.models.fractional_tf import FractionalTF
+from tests.strategies import loop_cases
+
+
+@settings(max_examples=150, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
+@given(loop_cases(), st.sampled_from(["setpoint", "load", "output"]))
+def test_search_ise_equals_the_certificates(case, which):
+    g, c = case.plant, case.controller
+    try:
+        assume(closed_loop_stability(case.loop).stable)
+        ref = ise_parseval(g, c, which)
+    except AutotuneError:
+        assume(False)
+    got = si.search_ise(g, c, which)
+    if math.isinf(ref):
+        assert math.isinf(got), (got, ref)
+    else:
+        assert abs(got - ref) <= 1e-9 * abs(ref), (got, ref, (got - ref) / ref)
+
+
+def test_seed_problem_values():
+    """The seed's FO-PI optimum and the paper's PI (values of the certificate, ``ise_parseval``)."""
+    p = load_problem("problems/dc_motor_table1.toml")
+    for c in (FOPID(3.06246, 6.57071, 0.799715), FOPID(1.431, 0.72, 1.0), FOPID(20.0, 50.0, 0.5)):
+        for which in ("setpoint", "load"):
+            ref = ise_parseval(p.plant, c, which)
+            assert si.search_ise(p.plant, c, which) == pytest.approx(ref, rel=1e-10)
+
+
+def test_outside_the_grid_it_takes_the_quasi_polynomial_path():
+    """A plant gain of 1e160 (|G| above the cached range) under a 1e-160 controller: the value is
+    ise_parseval's fast path's, exactly (and the certificate's to 1e-9); derivative action takes it too."""
+    g = FractionalTF.from_terms([(1e160, 0)], [(1.0, 1), (1.0, 0)])
+    c = FOPID(1e-160, 1e-160, 1.0)
+    got = si.search_ise(g, c, "setpoint")
+    assert got == ise_parseval(g, c, "setpoint", fast=True)
+    assert got == pytest.approx(ise_parseval(g, c, "setpoint"), rel=1e-9)
+    d = FOPID(1.0, 1.0, 1.0, kd=0.1)
+    g1 = FractionalTF.from_terms([(1.0, 0)], [(1.0, 2), (1.0, 1), (1.0, 0)])
+    assert si.search_ise(g1, d, "setpoint") == ise_parseval(g1, d, "setpoint", fast=True)
