@@ -178,19 +178,22 @@ def _polished(x: np.ndarray, n0: QuasiPolynomial, d0: QuasiPolynomial, steps: in
             w = math.exp(cur)
             with np.errstate(all="ignore"):
                 n, d = complex(n0.at_jw(np.array([w]))[0]), complex(d0.at_jw(np.array([w]))[0])
-                nw, dw = complex(n0.at_jw_dw(np.array([w]))[0]), complex(d0.at_jw_dw(np.array([w]))[0])
             if n == 0 or d == 0:  # L = 0 or inf there: no crossing (a root the squared form shares with N0 or D0)
                 h_best, tol = math.inf, 0.0
                 break
-            if not all(map(cmath.isfinite, (n, d, nw, dw))):
+            if not (cmath.isfinite(n) and cmath.isfinite(d)):
                 break
             h = math.log(abs(n)) - math.log(abs(d))
             if h_best is not None and not abs(h) < abs(h_best):
                 break
             cond = term_magnitudes(n0, w) / abs(n) + term_magnitudes(d0, w) / abs(d)
             best, h_best, tol = cur, h, 1e-10 + 64 * 2.0**-53 * cond
+            if abs(h) <= 1e-3 * tol:  # resolved: no step (the derivatives are not needed)
+                break
+            with np.errstate(all="ignore"):
+                nw, dw = complex(n0.at_jw_dw(np.array([w]))[0]), complex(d0.at_jw_dw(np.array([w]))[0])
             slope = w * ((nw / n) - (dw / d)).real
-            if abs(h) <= 1e-3 * tol or slope == 0 or not math.isfinite(slope):  # resolved (or no slope to follow)
+            if slope == 0 or not math.isfinite(slope):  # no slope to follow
                 break
             nxt = cur - h / slope
             if not abs(nxt - xi) <= 1e-6:
