@@ -20,7 +20,7 @@ demo: $(STAMP)
 	MPLBACKEND=Agg $(VENV)/bin/autotune batch studies/dc_motor_20pct.toml --out results/dc_motor_20pct --jobs 2
 
 test: $(STAMP)
-	MPLBACKEND=Agg $(PY) -m pytest -n 2 -q
+	MPLBACKEND=Agg $(PY) -m pytest -n 2 -q --durations=25
 
 # The property tests and fuzzers at scale (>= 10,000 examples per property; about two hours on 2 quiet
 # cores), then results/benchmarks/properties.md from that run. Interrupted, it resumes: the properties
