@@ -10,7 +10,7 @@ from autotune.analysis.stepping import stated_order, stepping_linear, stepping_s
 from autotune.analysis.timeresp import (GROWTH_NOTE, INPUTS, STEP_LIMIT, TimeResponse, _check_grid, fastest_mode_rad_s, grid_note,
                                         reference_response, step_resolves)
 from autotune.errors import ModelError
-from autotune.models.controllers import FOPID
+from autotune.models.controllers import FOPID, loop
 from autotune.models.fractional_tf import FractionalTF
 
 METHODS = ("auto", "reference", "stepping", "oustaloup")
@@ -110,7 +110,7 @@ def _unstable(plant: FractionalTF, controller: FOPID):
     def test() -> bool:
         from autotune.analysis.stability import closed_loop_stability
 
-        return not closed_loop_stability(controller.tf().series(plant)).stable
+        return not closed_loop_stability(loop(controller, plant)).stable
 
     return test
 

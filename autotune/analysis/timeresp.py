@@ -24,6 +24,7 @@ from autotune.analysis.invlap import invert_with_poles, origin_part, talbot_encl
 from autotune.analysis.poles import closed_loop_poles
 from autotune.errors import AnalysisError, ModelError
 from autotune.models.controllers import FOPID
+from autotune.models.controllers import loop as open_loop
 from autotune.models.fractional_tf import FractionalTF
 from autotune.models.quasipolynomial import QuasiPolynomial
 
@@ -176,7 +177,7 @@ def fastest_mode_rad_s(plant: FractionalTF, controller: FOPID) -> float:
     the loop's own power law beyond it; 0 for a zero loop. About 0.2-1 ms (cached per loop)."""
     from autotune.analysis.frequency import analysis_band
 
-    loop = controller.tf().series(plant)
+    loop = open_loop(controller, plant)
     n, d = loop.num.without_delay(), loop.den.without_delay()
     if n.is_zero:
         return 0.0

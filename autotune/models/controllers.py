@@ -5,6 +5,7 @@ FO-PI is ``Kd = 0``; the integer PI is ``lam = 1, Kd = 0``. Ki *divides* s**lam.
 
 from __future__ import annotations
 
+import functools
 import math
 import numbers
 from dataclasses import dataclass
@@ -82,6 +83,7 @@ def pi(kp: float, ki: float) -> FOPID:
     return FOPID(kp, ki, 1.0)
 
 
+@functools.lru_cache(maxsize=256)   # an evaluation builds its design's loop once for every metric (by content)
 def loop(controller: FOPID, plant: FractionalTF) -> FractionalTF:
     """Open loop ``L = C G`` (unity negative feedback around it)."""
     return controller.tf().series(plant)
