@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from autotune.analysis import search_ise as si
@@ -23,11 +23,18 @@ from autotune.errors import AutotuneError
 from autotune.io.problem_file import load_problem
 from autotune.models.controllers import FOPID
 from autotune.models.fractional_tf import FractionalTF
-from tests.strategies import loop_cases
+from tests.strategies import LoopCase, loop_cases
+
+
+TINY_GAIN = LoopCase("high_degree", num=((0.1, 0.0),), den=(
+    (1.0, 10.0), (80.0, 9.0), (2840.0, 8.0), (58820.0, 7.0), (785659.0, 6.0), (7057540.0, 5.0), (43088500.0, 4.0),
+    (176180000.0, 3.0), (460850000.0, 2.0), (695400000.0, 1.0), (459000000.0, 0.0)), delay_s=0.0, kp=0.0625,
+    ki=0.0625, lam=1.0)
 
 
 @settings(max_examples=150, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
 @given(loop_cases(), st.sampled_from(["setpoint", "load", "output"]))
+@example(TINY_GAIN, "setpoint")   # the error spectrum turns at |C G| = 1, ~1.4e-11 rad/s: Q's break, not G's
 def test_search_ise_equals_the_certificates(case, which):
     g, c = case.plant, case.controller
     try:
@@ -40,6 +47,15 @@ def test_search_ise_equals_the_certificates(case, which):
         assert math.isinf(got), (got, ref)
     else:
         assert abs(got - ref) <= 1e-9 * abs(ref), (got, ref, (got - ref) / ref)
+
+
+def test_a_break_of_the_characteristic_function_below_every_break_of_plant_and_controller():
+    """0.1/D(s) (degree 10, D(0) = 4.59e8) under 0.0625 + 0.0625/s: the tails start beyond Q's break at ~1.4e-11
+    rad/s (fitted above it, the slope -1 there made the ISE infinite; the certificate's is 3.672e10)."""
+    g, c = TINY_GAIN.plant, TINY_GAIN.controller
+    ref = ise_parseval(g, c, "setpoint")
+    assert 3.6e10 < ref < 3.8e10
+    assert si.search_ise(g, c, "setpoint") == pytest.approx(ref, rel=1e-9)
 
 
 def test_seed_problem_values():

@@ -193,13 +193,21 @@ def _split_panels(g, x_lo: float, x_hi: float, rel_tol: float, rounds: int = 10,
     most ``rounds`` times)."""
     edges = np.linspace(x_lo, x_hi, max(int(per_decade * (x_hi - x_lo) / math.log(10)), 8) + 1)
     a, b = edges[:-1], edges[1:]
-    whole = _gl_panels(g, a, b, rule)
+    return refine_panels(g, a, b, _gl_panels(g, a, b, rule), rel_tol, rule, rounds)
+
+
+def refine_panels(g, a: np.ndarray, b: np.ndarray, whole: np.ndarray, rel_tol: float, rule=None, rounds: int = 10,
+                  scale: float = 0.0) -> float:
+    """The integral of g over the panels [a_i, b_i] whose Gauss-Legendre values are ``whole``: each split while
+    its halves disagree with it by more than ``rel_tol`` of ``scale`` plus the running total (at most ``rounds``
+    times; a NaN panel is split to the last round, then counted)."""
     total = 0.0
     for _ in range(rounds):  # split the panels whose halves disagree with the whole
         mid = 0.5 * (a + b)
         left, right = _gl_panels(g, a, mid, rule), _gl_panels(g, mid, b, rule)
         halves = left + right
-        bad = np.abs(halves - whole) > rel_tol * max(abs(total) + float(np.sum(np.abs(halves))), 1e-300)
+        tol = rel_tol * max(scale + abs(total) + float(np.sum(np.abs(halves))), 1e-300)
+        bad = ~(np.abs(halves - whole) <= tol)
         total += float(np.sum(halves[~bad]))
         if not bad.any():
             return total

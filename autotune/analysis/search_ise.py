@@ -8,7 +8,8 @@ from it and ``C(jw) = Kp + Ki (jw)^-lam`` directly:
 
     |E(jw)|^2 w = |N(jw) / (1 + C G)|^2 / w,   N = 1 (setpoint, output), G (load)
 
-(E = N/(s (1 + C G)), the signals of :func:`autotune.analysis.timeresp._signals`). The band, the power-law
+(E = N/(s (1 + C G)), the signals of :func:`autotune.analysis.timeresp._signals`). The band (the plant's,
+the controller's and the loop's characteristic function's breaks: :func:`loop_band`), the power-law
 tails and the splitting of a decade whose halves disagree with it are those of ``ise_parseval(fast=True)``;
 the same value to the search's tolerance (cross-checked against the certificate's quadrature in the tests).
 Where this form cannot be used (derivative action, a plant response outside 1e+-150 on the band, a band
@@ -22,8 +23,8 @@ import math
 
 import numpy as np
 
-from autotune.analysis.metrics import _gl_panels, _tail_slope, ise_parseval
-from autotune.analysis.search_peak import _DECADES, _LN10, _plant_band
+from autotune.analysis.metrics import _tail_slope, ise_parseval, refine_panels
+from autotune.analysis.search_peak import _DECADES, _LN10, loop_band
 from autotune.models.controllers import FOPID
 from autotune.models.fractional_tf import FractionalTF
 
@@ -54,8 +55,7 @@ def search_ise(plant: FractionalTF, controller: FOPID, which: str = "setpoint") 
             gg = plant.num.at_jw(w) / plant.den.at_jw(w)
         return spectrum(w, gg)
 
-    c_break = (abs(ki) / abs(kp)) ** (1.0 / lam) if (kp and ki and lam > 0) else math.nan
-    lo, hi = _plant_band(plant, (c_break,))
+    lo, hi = loop_band(plant, controller)
     if not (1e-250 < lo and hi < 1e250):
         return ise_parseval(plant, controller, which, fast=True)
     x_lo, k_lo = _tail_slope(g, math.log(lo), -1.0, which)
@@ -83,27 +83,11 @@ def search_ise(plant: FractionalTF, controller: FOPID, which: str = "setpoint") 
         lo_edge = x_a + k * _LN10
         a = np.concatenate([lo_edge, lo_edge + 0.5 * _LN10])
         halves_vals = 0.25 * _LN10 * np.concatenate([vals[1][k] @ _GL12[1], vals[2][k] @ _GL12[1]])
-        body += _refined(g, a, a + 0.5 * _LN10, halves_vals, tol)
+        body += refine_panels(g, a, a + 0.5 * _LN10, halves_vals, SEARCH_ISE_REL_TOL, _GL12,
+                              scale=float(np.sum(np.abs(halves))))
     x_b = (_DECADES[0] + i1) * _LN10
     g_a, g_b = g(np.array([x_a, x_b]))
     return (body + float(g_a / k_lo - g_b / k_hi)) / math.pi
-
-
-def _refined(g, a: np.ndarray, b: np.ndarray, whole: np.ndarray, tol: float, rounds: int = 10) -> float:
-    """The integral of g over the panels [a_i, b_i] whose 12-point values are ``whole``: each split while its
-    halves disagree with it by more than ``tol`` (absolute), at most ``rounds`` times."""
-    total = 0.0
-    for _ in range(rounds):
-        mid = 0.5 * (a + b)
-        left, right = _gl_panels(g, a, mid, _GL12), _gl_panels(g, mid, b, _GL12)
-        halves = left + right
-        bad = ~(np.abs(halves - whole) <= tol)
-        total += float(np.sum(halves[~bad]))
-        if not bad.any():
-            return total
-        a, b = np.concatenate([a[bad], mid[bad]]), np.concatenate([mid[bad], b[bad]])
-        whole = np.concatenate([left[bad], right[bad]])
-    return total + float(np.sum(halves[bad]))
 
 
 @functools.lru_cache(maxsize=32)   # by content: FractionalTF is hashable by value

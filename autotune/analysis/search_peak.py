@@ -18,7 +18,7 @@ import numpy as np
 from autotune.analysis.frequency import analysis_band
 from autotune.analysis.metrics import _refined_peak, _split_panels, _tail_slope, metric_step_s, search_peak_abs
 from autotune.errors import AnalysisError
-from autotune.models.controllers import FOPID
+from autotune.models.controllers import FOPID, loop
 from autotune.models.fractional_tf import FractionalTF
 
 #: the tail bound's ``M`` comes from a quadrature split to this relative accuracy, then raised by TAIL_MARGIN
@@ -107,9 +107,7 @@ def tail_decay(plant: FractionalTF, controller: FOPID, which: str) -> tuple[floa
 
     # where to start looking for the power laws: three decades beyond the plant's and the controller's breaks
     # (the slopes are then checked constant, as for the ISE)
-    kp, ki, lam = controller.kp, controller.ki, controller.lam
-    c_break = [(abs(ki) / abs(kp)) ** (1.0 / lam)] if (kp and ki and lam > 0) else []
-    lo, hi = _plant_band(plant, tuple(c_break))
+    lo, hi = loop_band(plant, controller)
     if not (1e-250 < lo and hi < 1e250):
         return None
     try:
@@ -156,6 +154,21 @@ def _plant_jw(plant: FractionalTF, w: np.ndarray) -> tuple[np.ndarray, np.ndarra
         num, den = plant.num.at_jw(w), plant.den.at_jw(w)
         gg = num / den
         return gg, (plant.num.at_jw_dw(w) - gg * plant.den.at_jw_dw(w)) / den
+
+
+def loop_band(plant: FractionalTF, controller: FOPID) -> tuple[float, float]:
+    """Three decades beyond every break of the plant, of the controller (``(Ki/Kp)^(1/lam)``) and of the
+    characteristic function ``Q = D + N`` of the loop, and 1 rad/s: the band whose ends the power-law tails of
+    a closed-loop integrand start beyond. Q's own breaks matter: under a tiny loop gain with integral action
+    (0.1/D(s), D of degree 10 with D(0) = 4.59e8, under 0.0625 + 0.0625/s) the error spectrum turns at |C G| = 1,
+    ~1.4e-11 rad/s, eight decades below every break of the plant and the controller; a tail fitted above it
+    took the slope -1 there for the power law (the ISE called infinite instead of 3.7e10)."""
+    kp, ki, lam = controller.kp, controller.ki, controller.lam
+    c_break = (abs(ki) / abs(kp)) ** (1.0 / lam) if (kp and ki and lam > 0) else math.nan
+    lo, hi = _plant_band(plant, (c_break,))
+    L = loop(controller, plant)
+    q_lo, q_hi = analysis_band((L.den + L.num).without_delay(), extra=[1.0])
+    return min(lo, q_lo), max(hi, q_hi)
 
 
 def _plant_band(plant: FractionalTF, extra: tuple) -> tuple[float, float]:
@@ -209,4 +222,4 @@ def _final_u(plant: FractionalTF, controller: FOPID, which: str) -> float | None
     return sign * kp / (1.0 + kp * g0) if 1.0 + kp * g0 != 0 else None
 
 
-__all__ = ["search_peak_u", "tail_decay", "TAIL_MARGIN", "MIN_WINDOW_STEPS"]
+__all__ = ["search_peak_u", "tail_decay", "loop_band", "TAIL_MARGIN", "MIN_WINDOW_STEPS"]
