@@ -169,8 +169,7 @@ def _polished(x: np.ndarray, n0: QuasiPolynomial, d0: QuasiPolynomial, steps: in
     evaluation's own rounding)."""
     kept = []
     for xi in np.asarray(x, dtype=float):
-        w = math.exp(xi)
-        if not (1e-150 < w < 1e150):
+        if not abs(xi) < 345.0:   # w outside (1e-150, 1e150): left as isolated (math.exp overflows past 709)
             kept.append(xi)
             continue
         best, h_best, tol, cur = xi, None, math.inf, xi

@@ -96,6 +96,19 @@ def test_class1_near_coincident_plant_orders_regression(hc):
     assert status == "ok", detail
 
 
+@settings(phases=[Phase.explicit])
+@given(hostile_cases())
+@example(("near_coincident_plant", LoopCase("rational", num=((1.0, 3.0), (1.0, 1.0)),
+                                             den=((1.0, 3.0), (3.0, 2.0), (4.0, 1.0), (2.0, 0.0), (1.0, 2.999999)),
+                                             delay_s=0.0, kp=1.5, ki=1.0, lam=1.0)))
+def test_gain_crossover_far_beyond_the_float_range_regression(hc):
+    """(s^3 + s)/(s^3 + s^2.999999 + 3 s^2 + 4 s + 2) under 1.5 + 1/s (the long profile on ef9201a): a gain
+    crossover isolated at log w > 709 (near-coincident orders) made the crossover polish's math.exp raise
+    OverflowError; such a root is now left as isolated, as one beyond 1e150 was."""
+    status, detail = run_limited(_run_all(hc[1]), TIMEOUT_S, MEMORY_MB)
+    assert status == "ok", detail
+
+
 @settings(phases=[Phase.explicit], deadline=None)
 @given(hostile_cases())
 @example(("high_degree", LoopCase("rational", num=((1.0, 0.0),),
