@@ -156,6 +156,7 @@ def _plant_jw(plant: FractionalTF, w: np.ndarray) -> tuple[np.ndarray, np.ndarra
         return gg, (plant.num.at_jw_dw(w) - gg * plant.den.at_jw_dw(w)) / den
 
 
+@functools.lru_cache(maxsize=256)   # the search's ISE and peak-|u| bound of one design ask alike (by content)
 def loop_band(plant: FractionalTF, controller: FOPID) -> tuple[float, float]:
     """Three decades beyond every break of the plant, of the controller (``(Ki/Kp)^(1/lam)``) and of the
     characteristic function ``Q = D + N`` of the loop, and 1 rad/s: the band whose ends the power-law tails of
