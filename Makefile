@@ -22,8 +22,8 @@ demo: $(STAMP)
 test: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m pytest -n 2 -q --durations=25
 
-# The property tests and fuzzers at scale (>= 10,000 examples per property; about two hours on 2 quiet
-# cores), then results/benchmarks/properties.md from that run. Interrupted, it resumes: the properties
+# The property tests and fuzzers at scale (>= 10,000 examples per property, the tune property 3,000; several
+# hours on 2 cores: the hostile-loop and tune properties ~3-4 h each), then results/benchmarks/properties.md. Interrupted, it resumes: the properties
 # finished on the same code are kept in results/benchmarks/properties_long.jsonl and not run again.
 test-long: $(STAMP)
 	MPLBACKEND=Agg HYPOTHESIS_PROFILE=long $(PY) -m tests.properties.report --profile long
