@@ -23,8 +23,8 @@ import math
 
 import numpy as np
 
-from autotune.analysis.metrics import _tail_slope, ise_parseval, refine_panels
-from autotune.analysis.search_peak import _DECADES, _LN10, loop_band
+from autotune.analysis.metrics import _tail_slope, ise_parseval
+from autotune.analysis.search_peak import _DECADES, _LN10, decades_integral, loop_band
 from autotune.models.controllers import FOPID
 from autotune.models.fractional_tf import FractionalTF
 
@@ -69,22 +69,10 @@ def search_ise(plant: FractionalTF, controller: FOPID, which: str = "setpoint") 
     mag = np.abs(gg)
     if not (np.all(np.isfinite(mag)) and mag.min() >= _G_RANGE[0] and mag.max() <= _G_RANGE[1]):
         return ise_parseval(plant, controller, which, fast=True)
-    vals = spectrum(w, gg)
-    whole = 0.5 * _LN10 * (vals[0] @ _GL12[1])
-    halves = 0.25 * _LN10 * ((vals[1] + vals[2]) @ _GL12[1])
-    if not np.all(np.isfinite(halves)):
-        return ise_parseval(plant, controller, which, fast=True)
     x_a = (_DECADES[0] + i0) * _LN10
-    tol = SEARCH_ISE_REL_TOL * float(np.sum(np.abs(halves)))
-    bad = ~(np.abs(halves - whole) <= tol)
-    body = float(np.sum(halves[~bad]))
-    if bad.any():   # a decade whose halves disagree with it: its halves are split in turn (as the fast path)
-        k = np.nonzero(bad)[0]
-        lo_edge = x_a + k * _LN10
-        a = np.concatenate([lo_edge, lo_edge + 0.5 * _LN10])
-        halves_vals = 0.25 * _LN10 * np.concatenate([vals[1][k] @ _GL12[1], vals[2][k] @ _GL12[1]])
-        body += refine_panels(g, a, a + 0.5 * _LN10, halves_vals, SEARCH_ISE_REL_TOL, _GL12,
-                              scale=float(np.sum(np.abs(halves))))
+    body = decades_integral(g, spectrum(w, gg), x_a, _GL12, SEARCH_ISE_REL_TOL)
+    if not math.isfinite(body):
+        return ise_parseval(plant, controller, which, fast=True)
     x_b = (_DECADES[0] + i1) * _LN10
     g_a, g_b = g(np.array([x_a, x_b]))
     return (body + float(g_a / k_lo - g_b / k_hi)) / math.pi

@@ -16,7 +16,8 @@ import math
 import numpy as np
 
 from autotune.analysis.frequency import analysis_band
-from autotune.analysis.metrics import _refined_peak, _split_panels, _tail_slope, metric_step_s, search_peak_abs
+from autotune.analysis.metrics import (_refined_peak, _split_panels, _tail_slope, metric_step_s, refine_panels,
+                                       search_peak_abs)
 from autotune.errors import AnalysisError
 from autotune.models.controllers import FOPID, loop
 from autotune.models.fractional_tf import FractionalTF
@@ -121,13 +122,7 @@ def tail_decay(plant: FractionalTF, controller: FOPID, which: str) -> tuple[floa
     if 0 <= i0 < i1 <= _DECADES.size:   # whole decades of the plant's cached grid
         x_lo, x_hi = (_DECADES[0] + i0) * _LN10, (_DECADES[0] + i1) * _LN10
         w, gg, g_w = (v[:, i0:i1] for v in _plant_decades(plant))
-        vals = _dw_squared(controller, which, w, gg, g_w)
-        whole = 0.5 * _LN10 * (vals[0] @ _GL8[1])
-        halves = 0.25 * _LN10 * ((vals[1] + vals[2]) @ _GL8[1])
-        bad = ~(np.abs(halves - whole) <= TAIL_REL_TOL * float(np.sum(np.abs(halves))))
-        body = float(np.sum(halves[~bad])) + sum(   # a decade whose halves disagree: split adaptively
-            _split_panels(g, x_lo + k * _LN10, x_lo + (k + 1) * _LN10, TAIL_REL_TOL, rule=_GL8)
-            for k in np.nonzero(bad)[0])
+        body = decades_integral(g, _dw_squared(controller, which, w, gg, g_w), x_lo, _GL8, TAIL_REL_TOL)
     else:
         body = _split_panels(g, x_lo, x_hi, TAIL_REL_TOL, per_decade=1, rule=_GL8)
     g_lo, g_hi = g(np.array([x_lo, x_hi]))
@@ -136,6 +131,26 @@ def tail_decay(plant: FractionalTF, controller: FOPID, which: str) -> tuple[floa
     if not (math.isfinite(m2) and m2 >= 0):
         return None
     return u_inf, TAIL_MARGIN * math.sqrt(m2)
+
+
+def decades_integral(g, vals: np.ndarray, x_a: float, rule, rel_tol: float) -> float:
+    """The integral of g over whole decades of log w from ``x_a``, from ``vals`` (shape (3, decades, nodes)): g
+    at the Gauss-Legendre ``rule``'s nodes of each decade ([0]) and of its lower ([1]) and upper ([2]) halves
+    (a plant's cached grid). A decade whose halves disagree with it by more than ``rel_tol`` of the whole
+    integral is refined from its halves (all such decades in one vectorised split per round)."""
+    wts = rule[1]
+    whole = 0.5 * _LN10 * (vals[0] @ wts)
+    halves = 0.25 * _LN10 * ((vals[1] + vals[2]) @ wts)
+    scale = float(np.sum(np.abs(halves)))
+    bad = ~(np.abs(halves - whole) <= rel_tol * scale)
+    body = float(np.sum(halves[~bad]))
+    if bad.any():
+        k = np.nonzero(bad)[0]
+        lo_edge = x_a + k * _LN10
+        a = np.concatenate([lo_edge, lo_edge + 0.5 * _LN10])
+        parts = 0.25 * _LN10 * np.concatenate([vals[1][k] @ wts, vals[2][k] @ wts])
+        body += refine_panels(g, a, a + 0.5 * _LN10, parts, rel_tol, rule, scale=scale)
+    return body
 
 
 def _dw_squared(controller: FOPID, which: str, w: np.ndarray, gg: np.ndarray, g_w: np.ndarray) -> np.ndarray:
@@ -223,4 +238,4 @@ def _final_u(plant: FractionalTF, controller: FOPID, which: str) -> float | None
     return sign * kp / (1.0 + kp * g0) if 1.0 + kp * g0 != 0 else None
 
 
-__all__ = ["search_peak_u", "tail_decay", "loop_band", "TAIL_MARGIN", "MIN_WINDOW_STEPS"]
+__all__ = ["search_peak_u", "tail_decay", "loop_band", "decades_integral", "TAIL_MARGIN", "MIN_WINDOW_STEPS"]
