@@ -18,19 +18,23 @@ def break_frequencies(*qps: QuasiPolynomial) -> np.ndarray:
     """Frequencies where two terms of one quasi-polynomial have equal magnitude.
 
     Worked in log w: near-coincident orders (``w^1`` and ``w^0.9999999``) or huge coefficient
-    ratios put a break at ``10^(1e7)`` rad/s; breaks a float cannot hold are left out.
+    ratios put a break at ``10^(1e7)`` rad/s; breaks a float cannot hold are left out. Memoised per
+    quasi-polynomial (by content): a search evaluation asks for its loop's N and D from several analyses.
     """
-    out = []
-    for qp in qps:
-        if len(qp.terms) < 2:
-            continue
-        la = np.array([math.log(abs(t.coef)) for t in qp.terms])
-        a = np.array([t.order for t in qp.terms])
-        i, j = np.triu_indices(a.size, 1)
-        keep = a[i] != a[j]
-        x = (la[i] - la[j])[keep] / (a[j] - a[i])[keep]
-        out.append(np.exp(x[np.abs(x) < _LOG_FLOAT_MAX]))
+    out = [_breaks(qp) for qp in qps if len(qp.terms) >= 2]
     return np.sort(np.concatenate(out)) if out else np.empty(0)
+
+
+@lru_cache(maxsize=1024)
+def _breaks(qp: QuasiPolynomial) -> np.ndarray:
+    la = np.array([math.log(abs(t.coef)) for t in qp.terms])
+    a = np.array([t.order for t in qp.terms])
+    i, j = np.triu_indices(a.size, 1)
+    keep = a[i] != a[j]
+    x = (la[i] - la[j])[keep] / (a[j] - a[i])[keep]
+    out = np.exp(x[np.abs(x) < _LOG_FLOAT_MAX])
+    out.setflags(write=False)
+    return out
 
 
 _LOG_FLOAT_MAX = math.log(1e300)
