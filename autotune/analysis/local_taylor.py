@@ -35,6 +35,10 @@ U = 2.0**-53
 MAX_DEGREE = 400
 #: work cap: sum over rounds of cells * (degree + 1)^2 multiply-adds
 MAX_WORK = 4e8
+#: memory cap: cells * (degree + 1) of one round (each local series array is that many complex values, 16 bytes,
+#: a few alive at once): near-coincident orders (s^3 and s^2.999999) left 2.56 million 4-term cells undecided
+#: in one round, 156 MiB an array, and raised MemoryError under a 1.5 GB limit before the work cap was reached
+MAX_ROUND_ELEMENTS = 4_000_000
 MAX_ROUNDS = 60
 #: a cell narrower than this (in log w) that still cannot be decided holds a zero within rounding
 MIN_HALF_WIDTH = 1e-12
@@ -178,6 +182,11 @@ def _at_tau(v: np.ndarray, err: np.ndarray, tau: np.ndarray):
 
 
 def _work_check(spent: float, cells: int, n: int, what: str) -> float:
+    """Count a round of ``cells`` cells against MAX_WORK, and its arrays against MAX_ROUND_ELEMENTS, before it runs."""
+    if cells * (n + 1) > MAX_ROUND_ELEMENTS:
+        raise AnalysisError(f"{what}: the certified cell search for a degree-{n} polynomial would hold {cells} cells in "
+                            f"one round ({cells * (n + 1) * 16 / 1e6:.0f} MB an array; the limit is "
+                            f"{MAX_ROUND_ELEMENTS * 16 / 1e6:.0f} MB); the frequency response is too ill-conditioned")
     spent += cells * (n + 1) ** 2
     if spent > MAX_WORK:
         raise AnalysisError(f"{what}: the certified cell search for a degree-{n} polynomial needs more than "

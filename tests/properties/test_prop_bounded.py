@@ -101,10 +101,17 @@ def test_class1_near_coincident_plant_orders_regression(hc):
 @example(("near_coincident_plant", LoopCase("rational", num=((1.0, 3.0), (1.0, 1.0)),
                                              den=((1.0, 3.0), (3.0, 2.0), (4.0, 1.0), (2.0, 0.0), (1.0, 2.999999)),
                                              delay_s=0.0, kp=1.5, ki=1.0, lam=1.0)))
-def test_gain_crossover_far_beyond_the_float_range_regression(hc):
+@example(("near_coincident_plant", LoopCase("rational", num=((1.0, 3.0), (-0.4391242298640474, 2.0), (1.0, 1.0),
+                                                            (-0.4391242298640474, 0.0)),
+                                             den=((1.0, 3.0), (3.0, 2.0), (4.0, 1.0), (2.0, 0.0), (1.0, 2.999999)),
+                                             delay_s=0.0, kp=0.0703125, ki=0.25, lam=1.0)))
+def test_near_coincident_orders_gain_crossovers_regression(hc):
     """(s^3 + s)/(s^3 + s^2.999999 + 3 s^2 + 4 s + 2) under 1.5 + 1/s (the long profile on ef9201a): a gain
     crossover isolated at log w > 709 (near-coincident orders) made the crossover polish's math.exp raise
-    OverflowError; such a root is now left as isolated, as one beyond 1e150 was."""
+    OverflowError; such a root is now left as isolated, as one beyond 1e150 was. With the numerator's s^2 and
+    s^0 terms at -0.439 (the long profile on 48d3d1e) the cell search for its gain crossovers split 2.56 million
+    cells in one round and raised MemoryError under the limit: now a typed error before that round
+    (local_taylor.MAX_ROUND_ELEMENTS)."""
     status, detail = run_limited(_run_all(hc[1]), TIMEOUT_S, MEMORY_MB)
     assert status == "ok", detail
 
