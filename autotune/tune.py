@@ -172,7 +172,8 @@ def _scaled_steps(plain: PlainProblem, u0, opts: Options, fraction: float = 0.3)
     return dataclasses.replace(opts, initial_step=tuple(step))
 
 
-#: first-step fractions of the reruns from the best feasible search point when a local run ends infeasible
+#: first-step fractions of the reruns from the best feasible search point (a local run that ended infeasible,
+#: or on its own start)
 FEASIBLE_RERUN_STEPS = (0.1, 0.03)
 
 

@@ -182,10 +182,11 @@ def _at_tau(v: np.ndarray, err: np.ndarray, tau: np.ndarray):
 
 
 def _work_check(spent: float, cells: int, n: int, what: str) -> float:
-    """Count a round of ``cells`` cells against MAX_WORK, and its arrays against MAX_ROUND_ELEMENTS, before it runs."""
+    """Count a round of ``cells`` cells against MAX_WORK and its arrays against MAX_ROUND_ELEMENTS, before it
+    runs."""
     if cells * (n + 1) > MAX_ROUND_ELEMENTS:
-        raise AnalysisError(f"{what}: the certified cell search for a degree-{n} polynomial would hold {cells} cells in "
-                            f"one round ({cells * (n + 1) * 16 / 1e6:.0f} MB an array; the limit is "
+        raise AnalysisError(f"{what}: the certified cell search for a degree-{n} polynomial would hold {cells} "
+                            f"cells in one round ({cells * (n + 1) * 16 / 1e6:.0f} MB an array; the limit is "
                             f"{MAX_ROUND_ELEMENTS * 16 / 1e6:.0f} MB); the frequency response is too ill-conditioned")
     spent += cells * (n + 1) ** 2
     if spent > MAX_WORK:
