@@ -105,3 +105,29 @@ def test_unit_smooth_peak_away_from_kinks_is_refined():
     x = 1.0 - (t - 0.5037) ** 2
     assert peak_abs(x, dt, 0.2) == pytest.approx(1.0, abs=1e-14)     # kinks at 0.2, 0.4, 0.6, ...: none next to it
     assert np.max(x) < 1.0 - 1e-6
+
+
+def test_no_parabola_through_the_sample_at_t0():
+    """t = 0 is a kink of every step response (u jumps to Kp e(0+); a FO-PI's Ki t^lam has an unbounded slope
+    there): on 5.62/(s + 4) under 4.89 + 20/s^0.651 (the tune property's long run on c18f398) the parabola
+    through the samples at 0, 1 and 2 ms put 5.00799 for the exact 4.99905 (at 1.347 ms, a 1 us grid); the
+    right side's parabola is used instead, never above the exact peak here and never below a sample."""
+    g = FractionalTF.from_terms([(5.623413251903491, 0)], [(1.0, 1), (4.0, 0)])
+    c = FOPID(4.889548441494064, 19.996848883431767, 0.6511516902522048)
+    resp = reference_response(g, c, "setpoint", 1.0, 1e-3)
+    fine = reference_response(g, c, "setpoint", 0.005, 1e-6)
+    exact = float(np.max(np.abs(fine.u)))
+    got = response_metrics(resp).u_peak
+    assert float(np.max(np.abs(resp.u))) <= got <= exact
+    assert peak_abs(resp.u) == got                    # t = 0 is a kink with or without the step
+    old = resp.u[1] - 0.125 * (resp.u[2] - resp.u[0]) ** 2 / (resp.u[0] - 2 * resp.u[1] + resp.u[2])
+    assert old > exact + 8e-3                         # the parabola through t = 0
+
+
+def test_unit_kink_on_a_neighbour_sample():
+    """A smooth peak between samples 1 and 2 with a jump at sample 0: the right side's parabola, exact for a
+    parabola; a kink on the sample after the largest: the left side's."""
+    x = np.array([0.0] + [1.0 - 0.05 * (k - 1.4) ** 2 for k in range(1, 8)])
+    assert peak_abs(x) == pytest.approx(1.0, abs=1e-12)
+    y = np.array([1.0 - 0.05 * (k - 3.6) ** 2 for k in range(0, 5)] + [0.0, 0.0])   # a kink at sample 5 (t = 5 dt)
+    assert peak_abs(y, 1.0, 5.0) == pytest.approx(1.0, abs=1e-12)

@@ -334,18 +334,31 @@ def peak_abs(x: np.ndarray, dt_s: float | None = None, kink_period_s: float | No
     1 ms. So no parabola spans a kink: on a sample, that sample (or a one-sided parabola whose vertex lies
     beside it); between two samples, the higher of the two sides' parabolas extrapolated to it (each O(dt^3)
     off where the side is smooth; a side that is not, e.g. Ki t^lam next to t = 0, errs low), never below the
-    largest sample."""
+    largest sample.
+
+    t = 0 is such a point for every signal (u jumps to Kp e(0+), and a FO-PI's Ki t^lam has an unbounded slope
+    there): a parabola through the sample at t = 0 put 5.00799 for the exact 4.99905 (at 1.347 ms) of
+    5.62/(s + 4) under 4.89 + 20/s^0.651 at 1 ms. A kink on a neighbour sample leaves the parabola of the other
+    side, its vertex between the largest sample and the next (else the largest sample)."""
     a = np.abs(np.asarray(x, dtype=float))
     i = int(np.argmax(a))
     n = len(a)
+    kinks = [-float(first)] if first == 0 else []     # t = 0, in sample units
+    ratio = None
     if kink_period_s is not None and dt_s is not None and kink_period_s > 0 and n > 2:
         ratio = kink_period_s / dt_s                   # kinks at k * ratio - first in units of samples, k >= 1
         k = max(round((i + first) / ratio), 1)
-        p = k * ratio - first
-        if abs(p - i) < 1.0 and p > -1.0:
-            return float(_at_kink(a, i, p, ratio))
-    if 0 < i < n - 1:
+        kinks += [j * ratio - first for j in (k - 1, k, k + 1) if j >= 1]
+    near = [p for p in kinks if abs(p - i) < 1.0 - 1e-6]
+    if near and ratio is not None:
+        return float(_at_kink(a, i, near[0], ratio))
+    left, right = (any(abs(p - (i + d)) <= 1e-6 for p in kinks) for d in (-1, 1))
+    if 0 < i < n - 1 and not (left or right):
         return float(_parabola_peak(a, i - 1) or a[i])
+    if left and not right:                             # the kink on the sample before: the right side's parabola
+        return float(max(a[i], _parabola_peak(a, i, (i, i + 1)) or a[i]))
+    if right and not left:
+        return float(max(a[i], _parabola_peak(a, i - 2, (i - 1, i)) or a[i]))
     return float(a[i])
 
 

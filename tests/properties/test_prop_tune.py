@@ -147,6 +147,8 @@ def _ise_quad(L) -> float:
                   den=((1.0, 2.0), (-1.3302325855917054, 1.0), (1.3757976598488775, 0.0)), delay_s=0.0,
                   kp=7.083058004153292, ki=9.57355873986874, lam=1.0),
          ("fopi", (("ms", "<=", 2.3), ("u_peak_setpoint", "<=", 10.613358267886055))))  # long: the stepping refused
+@example(LoopCase("rational", num=((5.623413251903491, 0.0),), den=((1.0, 1.0), (4.0, 0.0)), delay_s=0.0, kp=1.0,
+                  ki=1.0, lam=1.0), ("fopi", (("u_peak_setpoint", "<=", 5.0),)))  # long: a parabola through t = 0
 def test_every_feasible_design_passes_an_independent_check(case, spec):
     tally()
     family, cons = spec
