@@ -117,10 +117,10 @@ def one() -> dict:
     real_certify = at._certify
     spent = [0.0, 0]
 
-    def timed_certify(p, c):
+    def timed_certify(p, c, *rest):   # (the member pool of a plant set, when tune passes one)
         t0 = time.perf_counter()
         try:
-            return real_certify(p, c)
+            return real_certify(p, c, *rest)
         finally:
             spent[0] += time.perf_counter() - t0
             spent[1] += 1
