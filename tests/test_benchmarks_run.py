@@ -1,0 +1,29 @@
+"""The speed benchmark runs on this code (it is not timed here: the machine is shared and noisy).
+
+``benchmarks.tuning_speed`` monkeypatches the tuner's certificate to time it; when ``_certify`` took a member pool
+the benchmark raised TypeError and nothing said so until a session ran ``make bench``. One of its processes
+(``--one``) is run here and its answer read: every section present, the seed's certified optima in it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_one_tuning_speed_process_runs_and_finds_the_seed_optima():
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""), MPLBACKEND="Agg")
+    p = subprocess.run([sys.executable, "-m", "benchmarks.tuning_speed", "--one"], capture_output=True, text=True,
+                       env=env, cwd=ROOT, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    res = json.loads(p.stdout.strip().splitlines()[-1])
+    assert {"per_metric_ms", "certificate_ms", "tunes", "baseline"} <= set(res), sorted(res)
+    best = {"fopi": 0.160274, "pi": 0.170606}   # numerics.md golden values (the seed's certified optima)
+    for t in res["tunes"]:
+        assert t["feasible"], t
+        assert abs(t["ise"] / best[t["family"]] - 1) < 1e-5, t
