@@ -4,7 +4,8 @@ Two independent quadratures of the same Parseval integral: the search's 12-point
 of a per-plant grid (G(jw) cached, the controller applied to it), against the certificate's adaptive 20-point
 rule on the loop's quasi-polynomials (scipy's quad where that does not converge). Over random loops of every
 kind (rational with and without dead time, high degree, FO commensurate and not, open-loop unstable, integrating)
-and the three inputs, on stable loops: equal to 1e-9 relative, both infinite together. A tail that the power
+and the three inputs, on stable loops: equal to TOL (1e-7: the tails' own tolerance, see there) relative, both
+infinite together. A tail that the power
 law does not describe, a split decade, a fallback: any of them wrong shows here.
 """
 
@@ -26,6 +27,13 @@ from autotune.models.fractional_tf import FractionalTF
 from tests.strategies import LoopCase, loop_cases
 
 
+#: the two start their power-law tails from different bands (the search: the plant's, the controller's and Q's
+#: breaks; the certificate: the error numerator's and Q's), and a tail is taken as a power law once its slope is
+#: constant to 1e-7 (metrics._tail_slope): a slow FO tail whose slope still drifts there (1/(s^1.5 + 2 s^0.0625
+#: + 1) under 1 + 1/s^0.53125, load: slope 0.0625 - 5e-9 at x = -38, the tail 47 % of the ISE) puts the two
+#: 9e-9 apart (mpmath: the certificate's is the closer, 2e-11). Elsewhere they agree to ~1e-15.
+TOL = 1e-7
+
 TINY_GAIN = LoopCase("high_degree", num=((0.1, 0.0),), den=(
     (1.0, 10.0), (80.0, 9.0), (2840.0, 8.0), (58820.0, 7.0), (785659.0, 6.0), (7057540.0, 5.0), (43088500.0, 4.0),
     (176180000.0, 3.0), (460850000.0, 2.0), (695400000.0, 1.0), (459000000.0, 0.0)), delay_s=0.0, kp=0.0625,
@@ -35,6 +43,8 @@ TINY_GAIN = LoopCase("high_degree", num=((0.1, 0.0),), den=(
 @settings(max_examples=150, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
 @given(loop_cases(), st.sampled_from(["setpoint", "load", "output"]))
 @example(TINY_GAIN, "setpoint")   # the error spectrum turns at |C G| = 1, ~1.4e-11 rad/s: Q's break, not G's
+@example(LoopCase("fo_noncommensurate", num=((1.0, 0.0),), den=((1.0, 1.5), (2.0, 0.0625), (1.0, 0.0)), delay_s=0.0,
+                  kp=1.0, ki=1.0, lam=0.53125), "load")   # CI (hypothesis 6.177.3): the tail from the decade edge
 def test_search_ise_equals_the_certificates(case, which):
     g, c = case.plant, case.controller
     try:
@@ -46,7 +56,7 @@ def test_search_ise_equals_the_certificates(case, which):
     if math.isinf(ref):
         assert math.isinf(got), (got, ref)
     else:
-        assert abs(got - ref) <= 1e-9 * abs(ref), (got, ref, (got - ref) / ref)
+        assert abs(got - ref) <= TOL * abs(ref), (got, ref, (got - ref) / ref)
 
 
 def test_a_break_of_the_characteristic_function_below_every_break_of_plant_and_controller():
