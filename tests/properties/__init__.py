@@ -17,9 +17,14 @@ from collections import Counter
 PROFILE = os.environ.get("HYPOTHESIS_PROFILE", "ci")
 
 
+SHARDS = max(1, int(os.environ.get("PROPERTIES_SHARDS") or 1))
+
+
 def n_examples(ci: int, long: int = 10_000, dev: int = 20) -> int:
-    """The example count of a property under the active profile."""
-    return {"ci": ci, "long": long, "dev": dev}[PROFILE]
+    """The example count of a property under the active profile: one shard's part of it when the run is split
+    into ``PROPERTIES_SHARDS`` runs with distinct seeds (``tests.properties.report --shards``)."""
+    count = {"ci": ci, "long": long, "dev": dev}[PROFILE]
+    return -(-count // SHARDS)
 
 
 class _Tally:

@@ -1,7 +1,8 @@
 """pytest plugin (``-p tests.properties.plugin``): collect each property's outcome, wall time and
 tally into the JSON file named by ``PROPERTIES_JSON`` (the xdist controller writes it), and append each
 finished property's row to the JSON-lines file named by ``PROPERTIES_JSONL`` as it finishes (flushed and
-synced: an interrupted run keeps every property it finished; ``tests.properties.report`` resumes from it)."""
+synced: an interrupted run keeps every property it finished; ``tests.properties.report`` resumes from it).
+A sharded run (``PROPERTIES_SHARDS``) tags each row with its shard and seed."""
 
 from __future__ import annotations
 
@@ -18,6 +19,9 @@ def pytest_configure(config):
 
 def pytest_runtest_logreport(report):
     row = _ROWS.setdefault(report.nodeid, {"nodeid": report.nodeid, "outcome": "passed", "wall_s": 0.0})
+    if os.environ.get("PROPERTIES_SHARDS"):  # one of several runs of the property with distinct seeds
+        row.update(shard=int(os.environ["PROPERTIES_SHARD"]), shards=int(os.environ["PROPERTIES_SHARDS"]),
+                   seed=int(os.environ["PROPERTIES_SEED"]))
     row["wall_s"] += report.duration
     props = dict(report.user_properties)
     if props:

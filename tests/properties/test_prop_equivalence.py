@@ -17,7 +17,6 @@ import math
 
 import control
 import numpy as np
-import pytest
 from hypothesis import given, settings
 from scipy.linalg import solve_continuous_lyapunov
 
