@@ -31,3 +31,13 @@ class AnalysisError(AutotuneError, ArithmeticError):
 
 class AccuracyWarning(UserWarning):
     """A number is less accurate than its method's target; the message says by how much."""
+
+
+def finite_real(v, what: str) -> float:
+    """``v`` as a float when it is a finite real number (a bool is not), else a :class:`ModelError` naming ``what``."""
+    import math
+    import numbers
+
+    if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
+        raise ModelError(f"{what} must be a finite real number, got {v!r}")
+    return float(v)

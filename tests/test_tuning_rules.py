@@ -76,3 +76,17 @@ def test_no_fotd_model_below_the_ultimate_gain():
     assert fotd_from_ultimate(0.5, 1.5, 2.0) is None
     rules, notes = derivative_rules(1.5, 2.0, static_gain=0.5)
     assert set(rules) == {"ziegler_nichols_pid", "tyreus_luyben_pid"} and "no FOTD model" in notes[0]
+
+
+def test_rules_take_numpy_numbers_and_name_a_bad_argument():
+    """The rules read numbers as every model does (``errors.finite_real``): numpy integers and floats are numbers
+    (the rules' own check refused np.int64 before), a bool, NaN or a string is an error naming the argument."""
+    import numpy as np
+
+    assert fotd_rules(np.int64(1), np.float32(1.0), 1)["amigo_pi_fotd"].kp == pytest.approx(0.25, rel=1e-7)
+    assert derivative_rules(np.int64(2), np.float64(4.0))[0]["ziegler_nichols_pid"].kp == pytest.approx(1.2, rel=1e-15)
+    for bad, name in ((True, "K"), (float("nan"), "K"), ("1", "K")):
+        with pytest.raises(ModelError, match=rf"FOTD rules: {name} must be a finite real number"):
+            fotd_rules(bad, 1.0, 1.0)
+    with pytest.raises(ModelError, match=r"tuning rules: pu_s must be a finite real number, got inf"):
+        derivative_rules(2.0, float("inf"))

@@ -32,7 +32,7 @@ from scipy.linalg import matrix_balance
 from scipy.optimize import brentq
 from scipy.signal import tf2ss
 
-from autotune.errors import AnalysisError, ModelError
+from autotune.errors import AnalysisError, ModelError, finite_real
 from autotune.analysis.tuning_rules import RULE_NAMES, derivative_rules, tuning_rules
 from autotune.models.controllers import FOPID
 from autotune.models.fractional_tf import FractionalTF
@@ -50,9 +50,7 @@ _MODAL_COND_MAX = 1e6
 def _real(name: str, v, *, allow_none: bool = False, where: str = "relay settings") -> float | None:
     if v is None and allow_none:
         return None
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v):
-        raise ModelError(f"{where}: {name} must be a finite real number, got {v!r}")
-    return float(v)
+    return finite_real(v, f"{where}: {name}")
 
 
 @dataclass(frozen=True)

@@ -75,16 +75,18 @@ def stepping_saturated(plant: FractionalTF, controller: FOPID, which: str, t_s: 
     y = np.zeros(n + 1)
     u = np.zeros(n + 1)
     e = np.zeros(n + 1)
-    extra = np.zeros((4, n + 1))   # half-hat corrections of the four histories, known after step 0
+    blocks = [(kg, kap_g), (kc, kap_c), (kdd, kap_d), (km, kap_m)][: 4 if kd else 2]  # no derivative: G and I^lam only
+    extra = np.zeros((len(blocks), n + 1))   # half-hat corrections of the histories, known after step 0
     first = [kap_g[0], kap_c[0], kap_d[0], kap_m[0]]
     later = [kg[0], kc[0], kdd[0], km[0]]
 
     def step(i: int, hist: np.ndarray) -> np.ndarray:
         g0, c0, d0, m0 = first if i == 0 else later
         hist = hist + extra[:, i]
-        known_y = hist[0] + hist[3] + g0 * d[i]     # y = known_y + g0 (u - w) + m0 e
+        hd, hm = (hist[2], hist[3]) if kd else (0.0, 0.0)
+        known_y = hist[0] + hm + g0 * d[i]          # y = known_y + g0 (u - w) + m0 e
         big_e = r[i] - dout[i] - known_y
-        ch, dh = hist[1], kd * hist[2]              # w = dh + kd d0 e
+        ch, dh = hist[1], kd * hd                   # w = dh + kd d0 e
         # not limited: u - w = Kp e + Ki (ch + c0 e)
         ei = (big_e - g0 * ki * ch) / (1.0 + m0 + g0 * (kp + ki * c0))
         v = kp * ei + ki * (ch + c0 * ei) + dh + kd * d0 * ei
@@ -108,13 +110,13 @@ def stepping_saturated(plant: FractionalTF, controller: FOPID, which: str, t_s: 
         plant_in = ui - (dh + kd * d0 * ei) + d[i]
         y[i] = known_y + g0 * (ui - (dh + kd * d0 * ei)) + m0 * ei
         u[i], e[i] = ui, ei
-        x = np.array([plant_in, zi, ei, ei])
+        x = np.array([plant_in, zi, ei, ei][: len(blocks)])
         if i == 0:
-            for row, (k, kap) in enumerate(((kg, kap_g), (kc, kap_c), (kdd, kap_d), (km, kap_m))):
+            for row, (k, kap) in enumerate(blocks):
                 extra[row, 1:] = (kap[1:] - k[1:]) * x[row]
         return x
 
-    run_online([kg, kc, kdd, km], n + 1, step)
+    run_online([k for k, _ in blocks], n + 1, step)
     y = y + dout
     return y, u, e, r
 

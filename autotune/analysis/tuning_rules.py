@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from autotune.errors import ModelError
+from autotune.errors import ModelError, finite_real
 from autotune.models.controllers import FOPID
 
 #: Names of the PI tuning rules of :func:`tuning_rules`, in order. ``amigo_frequency``
@@ -22,14 +22,8 @@ PID_RULE_NAMES = ("ziegler_nichols_pid", "tyreus_luyben_pid", "amigo_pid", "amig
 PID_FILTER_N = 10.0
 
 
-def _real(name: str, v, where: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ModelError(f"{where}: {name} must be a finite number, got {v!r}")
-    return float(v)
-
-
 def _ultimate(ku: float, pu_s: float) -> tuple[float, float]:
-    ku_, pu = _real("ku", ku, "tuning rules"), _real("pu_s", pu_s, "tuning rules")
+    ku_, pu = finite_real(ku, "tuning rules: ku"), finite_real(pu_s, "tuning rules: pu_s")
     if not (ku_ > 0 and pu > 0):
         raise ModelError(f"tuning rules: need ku > 0 and pu_s > 0, got ku = {ku}, pu_s = {pu_s}")
     return ku_, pu
@@ -68,7 +62,7 @@ def fotd_from_ultimate(static_gain: float, ku: float, pu_s: float) -> tuple[floa
     None when no such model exists (K Ku <= 1: the static gain does not exceed the ultimate point's, e.g. an
     integrating or a non-monotone plant)."""
     ku_, pu = _ultimate(ku, pu_s)
-    k = _real("static_gain", static_gain, "FOTD fit")
+    k = finite_real(static_gain, "FOTD fit: static_gain")
     if not (k > 0 and k * ku_ > 1.0):
         return None
     wu = 2.0 * math.pi / pu
@@ -94,7 +88,7 @@ def fotd_rules(k: float, l_s: float, t_s: float) -> dict[str, FOPID]:
       Kp = 0.2978/(K (tau + 0.00307)), Ki = Kp (tau^2 - 3.402 tau + 2.405)/(0.8578 T) (the constants as FOMCON's
       ``fmigotune`` states them).
     """
-    k, l_, t = (_real(n, v, "FOTD rules") for n, v in (("K", k), ("L", l_s), ("T", t_s)))
+    k, l_, t = (finite_real(v, f"FOTD rules: {n}") for n, v in (("K", k), ("L", l_s), ("T", t_s)))
     if not (k > 0 and l_ > 0 and t >= 0):
         raise ModelError(f"FOTD rules: need K > 0, L > 0, T >= 0, got K = {k}, L = {l_}, T = {t}")
     out = {"amigo_pid": _pid((0.2 + 0.45 * t / l_) / k, (0.4 * l_ + 0.8 * t) * l_ / (l_ + 0.1 * t),

@@ -8,10 +8,9 @@ from __future__ import annotations
 
 import functools
 import math
-import numbers
 from dataclasses import dataclass
 
-from autotune.errors import ModelError
+from autotune.errors import ModelError, finite_real
 from autotune.models.fractional_tf import FractionalTF
 
 
@@ -42,10 +41,8 @@ class FOPID:
 
     def __post_init__(self):
         for name in ("kp", "ki", "lam", "kd", "mu", "tf_s"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
-                raise ModelError(f"controller {name} must be a finite real number, got {v!r}")
-            object.__setattr__(self, name, float(v))
+            v = finite_real(getattr(self, name), f"controller {name}")
+            object.__setattr__(self, name, v)
             if name in ("kp", "ki", "kd") and abs(float(v)) > MAX_GAIN:
                 raise ModelError(f"controller {name} = {float(v):g}: |{name}| must be <= {MAX_GAIN:g} (products of the "
                                  "loop's coefficients, squared by the exact analysis, would overflow)")

@@ -8,11 +8,9 @@ s^2 coefficient as 0.0021025, a typo: J L / (b R + K^2) = 0.00102494.
 
 from __future__ import annotations
 
-import math
-import numbers
 from dataclasses import dataclass
 
-from autotune.errors import ModelError
+from autotune.errors import ModelError, finite_real
 from autotune.models.fractional_tf import FractionalTF
 
 
@@ -28,9 +26,7 @@ class DCMotor:
 
     def __post_init__(self):
         for name in ("J_kg_m2", "b_N_m_s", "K_N_m_per_A", "R_ohm", "L_H"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
-                raise ModelError(f"dc_motor.{name} must be a finite real number, got {v!r}")
+            v = finite_real(getattr(self, name), f"dc_motor.{name}")
             if v < 0 or (v == 0 and name in ("K_N_m_per_A",)):
                 raise ModelError(f"dc_motor.{name} must be {'> 0' if name == 'K_N_m_per_A' else '>= 0'}, got {v}")
         if self.J_kg_m2 == 0 and self.L_H == 0 and self.b_N_m_s * self.R_ohm + self.K_N_m_per_A**2 == 0:

@@ -179,6 +179,11 @@ CASES = [
              stderr=r"argument --ki: expected a finite number"),
     cli_case("msg-kd-huge", ["analyze", EQ9, *PI_ARGS, "--kd", "1e308"], exit=2,
              stderr=r"argument --kd: must be 0 or have 1e-100 <= \|value\| <= 1e\+100"),  # before: LinAlgError from infs
+    # the derivative filter's time constant (issue 11): a negative or non-finite tf_s names the option (passed before)
+    cli_case("msg-tf-s-negative", ["analyze", TABLE1, *PI_ARGS, "--kd", "0.1", "--tf-s=-1"], exit=2,
+             stderr=r"argument --tf-s: must be >= 0 \(0: the ideal derivative\)"),
+    cli_case("msg-simulate-tf-s-nan", ["simulate", TABLE1, *PI_ARGS, "--kd", "0.1", "--tf-s", "nan", "--out", "/dev/null"],
+             exit=2, stderr=r"argument --tf-s: expected a finite number"),
     file_case("msg-kp-subnormal", DELAYED, ["analyze", "{file}", "--kp", "1e-320", "--ki", "2"], exit=2,
               stderr=r"argument --kp: must be 0 or have 1e-100"),  # before: OverflowError traceback
     file_case("msg-design-bound-subnormal", FIRST_ORDER + "[controller]\nki = [1e-320, 1]\n", ["tune", "{file}"], exit=2,

@@ -233,6 +233,9 @@ CASES = [
                          mu=[0.5, 1.5]),
     _raises_problem_file("tune-filter-both-rejected", r"controller\.tf_s: give filter_n .* or tf_s", family="pid",
                          filter_n=10, tf_s=0.01),
+    _raises_problem_file("tune-filter-tf-s-negative-rejected",
+                         r"controller\.tf_s: must be 0 \(the ideal derivative\) or in \[1e-100, 1e\+100\] s, got -0\.01",
+                         family="pid", tf_s=-0.01),
     _raises_problem_file("tune-filter-n-zero-rejected", r"controller\.filter_n: must be in \(0, 1e6\]", family="pid",
                          filter_n=0),
     # fopid on 1/(s + 1), min ISE alone: a certified design that runs away along the box (said so), exit 0
