@@ -58,6 +58,9 @@ class SearchStats:
     #: (f, u) of search points meeting every constraint, the best MAX_FEASIBLE_KEPT: the candidates the tuner
     #: certifies when the solver's answer fails its certificate (a search metric can be optimistic)
     feasible: list = field(default_factory=list)
+    #: (evaluations so far, f) each time the best feasible search objective improved: the run's convergence
+    #: history (solver comparisons draw data profiles from it)
+    history: list = field(default_factory=list)
 
 
 #: search points meeting every constraint kept for certification along the way
@@ -67,6 +70,7 @@ MAX_FEASIBLE_KEPT = 64
 def _keep_feasible(stats: SearchStats, f: float, u: np.ndarray) -> None:
     if stats.best is None or f < stats.best[0]:
         stats.best = (f, u)
+        stats.history.append((stats.evaluations, f))
     kept = stats.feasible
     if len(kept) < MAX_FEASIBLE_KEPT or f < kept[-1][0]:
         kept.append((f, u))

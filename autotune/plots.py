@@ -406,3 +406,29 @@ def plot_step_family(responses: Sequence[tuple[str, TimeResponse]], path, title:
         a.grid(alpha=0.3)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def plot_profiles(panels: Sequence[Sequence[dict]], names: Sequence[str], path, ylabel: str = "") -> Path:
+    """A grid of step-function profiles (rows x columns of ``panels``), each panel a dict with ``x`` (grid),
+    ``mean``, ``lower``, ``upper`` (arrays (len(x), len(names))), ``title`` and ``xlabel``; the band between lower
+    and upper is drawn where they differ (several runs of a stochastic solver). Performance and data profiles
+    (:mod:`autotune.compare.profiles`)."""
+    plt = _plt()
+    rows, cols = len(panels), max(len(r) for r in panels)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.6 * rows), squeeze=False)
+    for r, row in enumerate(panels):
+        for c, p in enumerate(row):
+            ax = axes[r][c]
+            for j, name in enumerate(names):
+                line, = ax.step(p["x"], p["mean"][:, j], where="post", label=name, lw=1.2)
+                if np.any(p["lower"][:, j] != p["upper"][:, j]):
+                    ax.fill_between(p["x"], p["lower"][:, j], p["upper"][:, j], step="post", alpha=0.15,
+                                    color=line.get_color())
+            ax.set_title(p.get("title", ""), fontsize=9)
+            ax.set_xlabel(p.get("xlabel", ""), fontsize=8)
+            ax.set_ylim(-0.02, 1.02)
+            ax.grid(alpha=0.3)
+        axes[r][0].set_ylabel(ylabel, fontsize=8)
+    axes[0][-1].legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    return _save(fig, path)

@@ -68,6 +68,8 @@ class TuningResult:
     horizon_s: float = 20.0
     #: search-fidelity evaluations of the whole run (starts, solver, restarts); ``nfev`` counts the solver's
     evaluations: int = 0
+    #: (evaluations so far, best search objective meeting every constraint) at each improvement
+    history: tuple = ()
 
     @property
     def feasible(self) -> bool:
@@ -307,6 +309,12 @@ def default_options(problem: Problem, seed: int = 0) -> Options:
     return Options(seed=seed, max_time_s=Options.max_time_s * members)
 
 
+#: a feasible search point this much (relative) below the answer's certified objective is certified too: well
+#: beyond what the back-off from the bounds costs (~BACKOFF), so only a solver that did not end at its best
+#: feasible point (SLSQP after a failed line search: 2 % worse on 1/(s+1)^3 under Ms <= 1.4) is affected
+VISITED_BETTER = 1e-3
+
+
 @blas_single_threaded
 def tune(problem: Problem, solver: str = "nlopt:LN_COBYLA", family: str | None = None, seed: int = 0,
          starts: int = 1, options: Options | None = None, polish: str | None = None,
@@ -460,6 +468,16 @@ def _tune(problem: Problem, solver: str, family, seed: int, starts: int, options
                 run_from(_unit_point(problem, plain, found))
             else:
                 no_stable_why, scanned = why, complete
+    if best is not None and best[3].feasible and stats.best is not None and \
+            stats.best[0] < best[3].objective - VISITED_BETTER * abs(best[3].objective):
+        # the solver ended at a design worse than a feasible point it had visited (SLSQP after a failed line
+        # search): certify that point too, the better certified design is the answer
+        before = best[2]
+        consider(dataclasses.replace(best[1], x=stats.best[1], fun=stats.best[0], message="the best search point"),
+                 problem.design.controller(physical(stats.best[1])))
+        if best[2] is not before:
+            notes.append(f"the solver ended at a design worse than a feasible point it had visited (search objective "
+                         f"{stats.best[0]:.6g}); that point, certified, is the answer")
     # no solver answer could be certified: the best search point, else (when nothing stable was seen)
     # one the search found unstable, so that a "no stabilising design" verdict still has its certificate
     fallback = stats.best[1] if stats.best is not None else (stats.unstable if stats.stable == 0 else None)
@@ -525,4 +543,4 @@ def _tune(problem: Problem, solver: str, family, seed: int, starts: int, options
     name = f"{solver}+{polish}" if polish else solver
     return TuningResult(problem.name, problem.design.family, c, ev, name, status, nfev,
                         time.perf_counter() - t0, active, at, runaway, tuple(notes), problem.horizon_s,
-                        stats.evaluations)
+                        stats.evaluations, tuple(stats.history))

@@ -1,4 +1,4 @@
-"""Imports point one way: solvers < models < analysis < problem < tune < io < plots < cli.
+"""Imports point one way: solvers < models < analysis < problem < tune < io < plots < batch < compare < cli.
 
 ``solvers`` sees only plain forms (arrays and callables), so it may import nothing above
 ``errors``.
@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "autotune"
-LAYERS = ("errors", "solvers", "models", "analysis", "problem", "tune", "io", "plots", "batch", "cli", "top")
+LAYERS = ("errors", "solvers", "models", "analysis", "problem", "tune", "io", "plots", "batch", "compare", "cli", "top")
 RANK = {name: i for i, name in enumerate(LAYERS)}
 MAX_LINES = 600
 
@@ -41,7 +41,7 @@ def layer_of(name: str) -> str:
     if len(parts) == 1:
         return "top"
     head = parts[1]
-    if head in ("models", "analysis", "io", "solvers", "batch", "cli"):
+    if head in ("models", "analysis", "io", "solvers", "batch", "compare", "cli"):
         return head
     if len(parts) == 2 and head in ("problem", "plots", "cli", "errors", "tune"):
         return head

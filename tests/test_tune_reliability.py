@@ -351,3 +351,19 @@ def test_stable_point_scan_finds_no_design_that_cancels_the_plants_zero_at_the_o
     for box in (((0.0, 2.0), (-3.0, -0.4)), ((0.0, 2.0), (-3.0, -0.6))):
         found, tests = _stable_point_scan(g, 1.0, box)
         assert found is None and tests > 0
+
+
+@pytest.mark.parametrize("solver", ["scipy:SLSQP", "nlopt:LN_COBYLA", "nlopt:LD_SLSQP"])
+@pytest.mark.parametrize("plant", ["1/(s + 1)^3", "1/(s + 1)^5", "(1 - 0.5*s)/(s + 1)^3"])
+def test_never_worse_than_a_feasible_point_the_search_visited(solver, plant):
+    """The answer's certified objective is at most the best feasible search objective, to VISITED_BETTER (what
+    the back-off from the bounds may cost is below it). Before the fix SLSQP ended on 1/(s+1)^3 under Ms <= 1.4 at
+    ISE 2.0841 after visiting a feasible 2.0414 (a failed line search)."""
+    from autotune.tune import VISITED_BETTER
+
+    from benchmarks.amigo import problem as amigo_problem
+
+    r = tune(amigo_problem(plant, 0.0, "pi"), solver)
+    assert r.feasible and r.history, (r.status, r.notes)
+    best_seen = min(f for _, f in r.history)
+    assert r.objective <= best_seen * (1 + VISITED_BETTER), (r.objective, best_seen, r.notes)

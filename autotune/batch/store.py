@@ -90,7 +90,11 @@ class Store:
 
     @classmethod
     def open(cls, out_dir, study, info: dict | None = None) -> "Store":
-        """Create or reopen the run directory of ``study``; RunDirError if it belongs to another study."""
+        """Create or reopen the run directory of ``study``; RunDirError if it belongs to another study.
+
+        ``study``: what the directory's jobs come from, with ``name``, ``path``, ``content_hash`` and ``describe()``
+        (what meta.json records of it): a :class:`autotune.batch.Study`, or a solver comparison
+        (:mod:`autotune.compare`)."""
         out = Path(out_dir)
         if out.exists() and not out.is_dir():
             raise RunDirError(f"{out}: exists and is not a directory")
@@ -111,23 +115,8 @@ class Store:
             if (out / "results.sqlite").exists():
                 raise RunDirError(f"{out}: has results.sqlite but no meta.json; not resumable (use another --out)")
             out.mkdir(parents=True, exist_ok=True)
-            meta = {
-                "schema": META_SCHEMA,
-                "study_name": study.name,
-                "study_path": str(study.path),
-                "problem_path": str(study.problem_path),
-                "study_hash": study.content_hash,
-                "problem_hash": study.problem_hash,
-                "sampling": study.sampling,
-                "seeds": {"perturbation": study.seed,
-                          **{s.name: s.spec.get("seed", 0) for s in study.strategies
-                             if s.kind in ("tune", "nominal", "robust")}},
-                "n_cases": len(study.cases),
-                "params": list(study.params),
-                "strategies": [s.content() for s in study.strategies],
-                "created_utc": utc_now(),
-                "runs": [],
-            }
+            meta = {"schema": META_SCHEMA, "study_name": study.name, "study_path": str(study.path),
+                    "study_hash": study.content_hash, **study.describe(), "created_utc": utc_now(), "runs": []}
             _write_json_atomic(meta_path, meta)
         conn = sqlite3.connect(str(out / "results.sqlite"), isolation_level=None, timeout=30.0)
         conn.execute("PRAGMA journal_mode=WAL")

@@ -95,6 +95,14 @@ class Study:
     seed: int | None = None
     problem_data: Mapping = field(default_factory=dict, repr=False, compare=False)
 
+    def describe(self) -> dict:
+        """What a run directory's meta.json records of the study (:class:`autotune.batch.store.Store`)."""
+        return {"problem_path": str(self.problem_path), "problem_hash": self.problem_hash, "sampling": self.sampling,
+                "seeds": {"perturbation": self.seed, **{s.name: s.spec.get("seed", 0) for s in self.strategies
+                                                        if s.kind in ("tune", "nominal", "robust")}},
+                "n_cases": len(self.cases), "params": list(self.params),
+                "strategies": [s.content() for s in self.strategies]}
+
     def plant_data_for(self, case: Case) -> dict:
         """The ``[plant]`` table of the case (the problem file's, with the perturbed values)."""
         data = copy.deepcopy(dict(self.problem_data["plant"]))

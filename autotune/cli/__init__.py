@@ -1,5 +1,6 @@
 """The ``autotune`` command: ``analyze``, ``simulate``, ``sbl``, ``relay``, ``tune``, ``solvers``, ``demo``,
-``batch`` (a study across plant perturbations) and ``report`` (its tables and report again from a run directory).
+``batch`` (a study across plant perturbations), ``report`` (its tables and report again from a run directory) and
+``compare-solvers`` (every solver on a benchmark suite, and the report).
 
 The contract (every subcommand):
 
@@ -28,6 +29,7 @@ import sys
 import warnings
 
 from autotune.cli.batch import add_parsers as add_batch_parsers
+from autotune.cli.compare import add_parsers as add_compare_parsers
 from autotune.cli.commands import cmd_analyze, cmd_relay, cmd_sbl, cmd_simulate, cmd_tune
 from autotune.cli.demo import cmd_demo
 from autotune.errors import AnalysisError, AutotuneError
@@ -58,7 +60,7 @@ def cmd_solvers(args) -> int:
     for r in rows:
         kind = "exact" if r["exact_formulation"] else "surrogate"
         print(f"{r['name']:<32} {'installed' if r['installed'] else 'NOT installed':<14} {kind:<9} "
-              f"{', '.join(r['capabilities'])}")
+              f"{', '.join(r['capabilities'] + (['stochastic'] if r['stochastic'] else []))}")
     return 0
 
 
@@ -165,6 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.set_defaults(func=cmd_demo)
 
     add_batch_parsers(sub)
+    add_compare_parsers(sub)
     return p
 
 

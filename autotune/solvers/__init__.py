@@ -32,7 +32,7 @@ def list_solvers() -> list[dict]:
     for n in names():
         s = get_solver(n)
         out.append({"name": n, "installed": s.available(), "capabilities": sorted(s.capabilities),
-                    "exact_formulation": s.exact_formulation})
+                    "exact_formulation": s.exact_formulation, "stochastic": s.stochastic})
     return out
 
 

@@ -148,6 +148,8 @@ class Solver:
     library: str = ""
     capabilities: frozenset = frozenset()
     exact_formulation: bool = True   # False: a convex or smooth surrogate, labelled as such
+    #: the answer depends on ``Options.seed`` (a random population or sample): comparisons repeat it over seeds
+    stochastic: bool = False
 
     def available(self) -> bool:
         try:

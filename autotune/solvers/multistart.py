@@ -76,6 +76,7 @@ class MultiStart(Solver):
 
     library = "nlopt"
     capabilities = frozenset({"global", "constraints"})
+    stochastic = True   # the seeded sample the local runs start from
 
     def __init__(self, local: str, k: int = 4):
         self.local, self.k = local, k

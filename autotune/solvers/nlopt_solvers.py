@@ -27,6 +27,7 @@ class NloptSolver(Solver):
         if algorithm.startswith("LD"):
             caps.add("gradients")
         self.capabilities = frozenset(caps)
+        self.stochastic = algorithm == "GN_ISRES"   # DIRECT is deterministic
 
     def solve(self, problem: PlainProblem, x0, options: Options = Options()) -> SolverResult:
         import nlopt

@@ -18,6 +18,7 @@ class ScipySolver(Solver):
     def __init__(self, method: str):
         self.method = method
         self.name = f"scipy:{method}"
+        self.stochastic = method == "differential_evolution"
         self.capabilities = frozenset({"global", "constraints"} if method == "differential_evolution"
                                       else {"local", "constraints", "gradients"})
 

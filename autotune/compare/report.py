@@ -1,0 +1,264 @@
+"""The solver comparison report: ``DIR/report.md``, its tables (CSV) and figures (PNG).
+
+Per solver: the success rate (a run is a success at tolerance tau when its design is certified feasible and its
+certified objective is within tau, relative, of the best value any run found on that problem), the median and
+worst gap, median evaluations and wall time, and why the other runs failed (the job's status, an infeasible
+certificate, a local optimum: certified but more than 1e-2 above the best). Dolan-More performance profiles on
+evaluations and on wall time and More-Wild data profiles (:mod:`autotune.compare.profiles`), a breakdown by plant
+group, and the best-known value of every problem.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime
+import math
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from autotune.compare import profiles
+
+TAUS = (1e-2, 1e-4, 1e-6)
+#: a certified run this far (relative) above the best value is called a local optimum
+LOCAL_GAP = 1e-2
+
+
+def _finite(v) -> float:
+    return float(v) if isinstance(v, (int, float)) and math.isfinite(v) else math.nan
+
+
+class Table:
+    """The rows as arrays: problems (plant, specification, family) x solvers x repeats."""
+
+    def __init__(self, comparison, rows: list[dict]):
+        self.solvers = list(comparison.solvers)
+        self.problems = sorted({(r["plant"], r["specification"], r["family"]) for r in rows})
+        self.repeats = max([comparison.repeats_of(s) for s in self.solvers], default=1)
+        P, S, R = len(self.problems), len(self.solvers), self.repeats
+        pi = {p: i for i, p in enumerate(self.problems)}
+        si = {s: j for j, s in enumerate(self.solvers)}
+        self.final = np.full((P, S, R), math.nan)       # certified objective of a feasible design, else nan
+        self.evals = np.full((P, S, R), math.nan)
+        self.wall = np.full((P, S, R), math.nan)
+        self.ran = np.zeros((P, S, R), dtype=bool)      # a stored job (any status)
+        self.why = np.full((P, S, R), "", dtype=object)  # the failure class of a run ("" for a certified run)
+        self.rows = np.full((P, S, R), None, dtype=object)
+        groups = {p.id: p.group for p in comparison.suite.plants}
+        self.group = [groups.get(p[0], "?") for p in self.problems]
+        for r in rows:
+            if r["solver"] not in si:
+                continue
+            k = (pi[(r["plant"], r["specification"], r["family"])], si[r["solver"]], int(r["repeat"]))
+            if k[2] >= R:
+                continue
+            self.ran[k] = True
+            self.rows[k] = r
+            self.wall[k] = _finite(r.get("wall_s"))
+            self.evals[k] = _finite(r.get("evaluations"))
+            if r.get("status") != "ok":
+                self.why[k] = f"job {r.get('status')}"
+            elif not r.get("feasible"):
+                self.why[k] = f"certificate: not feasible ({r.get('tune_status')})"
+            else:
+                self.final[k] = _finite(r.get("objective"))
+        # a deterministic solver's single run stands for every repeat index (profiles average over run indices);
+        # ``real`` marks the runs themselves (counts, medians, failure reasons)
+        self.real = self.ran.copy()
+        for j, s in enumerate(self.solvers):
+            if comparison.repeats_of(s) == 1 and R > 1:
+                for a in (self.final, self.evals, self.wall, self.ran, self.why, self.rows):
+                    a[:, j, 1:] = a[:, j, :1]
+        self.best = profiles.best_known(self.final)
+        with np.errstate(invalid="ignore"):
+            gap = profiles.gaps(self.final, self.best)
+        self.gap = gap
+        local = self.ran & np.isfinite(gap) & (gap > LOCAL_GAP)
+        self.why[local] = "local optimum (certified, > 1e-2 above the best)"
+
+    def histories(self):
+        """Each run's (evaluations, best objective) history, as the profiles read it: a run whose design is not
+        certified feasible never solves (an empty history)."""
+        P, S, R = self.final.shape
+        out = [[[[] for _ in range(R)] for _ in range(S)] for _ in range(P)]
+        for k in np.ndindex(P, S, R):
+            row = self.rows[k]
+            if row is not None and math.isfinite(self.final[k]):
+                h = [(int(e), _finite(f)) for e, f in row.get("history") or [] if f is not None]
+                h.append((int(row.get("evaluations") or 0), self.final[k]))   # the certified end point
+                h.sort()
+                out[k[0]][k[1]][k[2]] = h
+        return out
+
+    def start_values(self) -> np.ndarray:
+        """f_0 per problem: the worst first recorded feasible objective over its runs (runs start from the same
+        geometric starts; a common merit at x0 as OptiProfiler has it does not exist across solvers here)."""
+        f0 = np.full(len(self.problems), math.nan)
+        for k in np.ndindex(*self.final.shape):
+            row = self.rows[k]
+            h = [f for _, f in (row or {}).get("history") or [] if f is not None and math.isfinite(f)]
+            if h:
+                f0[k[0]] = h[0] if math.isnan(f0[k[0]]) else max(f0[k[0]], h[0])
+        f0 = np.fmax(f0, self.best)   # never below the least certified value (search values may be, to rounding)
+        return np.where(np.isfinite(f0), f0, 0.0)   # 0: a problem nobody solved (its f_best is nan: no cost)
+
+    def n_vars(self) -> np.ndarray:
+        n = np.ones(len(self.problems))
+        for k in np.ndindex(*self.final.shape):
+            row = self.rows[k]
+            if row is not None and row.get("n_vars"):
+                n[k[0]] = row["n_vars"]
+        return n
+
+
+def _costs(t: Table, tau: float) -> tuple[np.ndarray, np.ndarray]:
+    """Evaluation costs and wall-time costs (inf: not solved at tau) of every run."""
+    evals = profiles.convergence_costs(t.histories(), t.best, t.start_values(), tau)
+    return evals, profiles.wall_time_costs(np.isfinite(evals), t.wall)
+
+
+def _fmt(v, spec: str = ".3g") -> str:
+    return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, spec)
+
+
+def _solver_table(t: Table) -> list[str]:
+    head = ("| solver | runs | " + " | ".join(f"success tau = {tau:.0e}" for tau in TAUS)
+            + " | median gap | worst gap | median evaluations | median wall (s) | failures (why) |")
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for j, s in enumerate(t.solvers):
+        ran = t.real[:, j, :]
+        g = t.gap[:, j, :][ran & ~np.isnan(t.best)[:, None]]
+        rates = [profiles.success_rate(t.final[:, j:j + 1, :], t.best, tau)[0] for tau in TAUS]
+        why = Counter(w for w in t.why[:, j, :][ran] if w)
+        lines.append(
+            f"| {s} | {int(ran.sum())} | " + " | ".join(f"{100 * r:.1f} %" for r in rates)
+            + f" | {_fmt(float(np.median(g)) if g.size else math.nan, '.2e')} | "
+            f"{_fmt(float(np.max(g)) if g.size else math.nan, '.2e')} | "
+            f"{_fmt(float(np.nanmedian(t.evals[:, j, :][ran])) if ran.any() else math.nan, '.0f')} | "
+            f"{_fmt(float(np.nanmedian(t.wall[:, j, :][ran])) if ran.any() else math.nan, '.2f')} | "
+            + ("; ".join(f"{n} {w}" for w, n in why.most_common()) or "none") + " |")
+    return lines
+
+
+def _group_table(t: Table) -> list[str]:
+    groups = sorted(set(t.group))
+    head = "| group | problems | " + " | ".join(t.solvers) + " |"
+    lines = [head, "|" + "---|" * (len(t.solvers) + 2)]
+    for g in groups:
+        idx = [i for i, x in enumerate(t.group) if x == g]
+        cells = []
+        for j in range(len(t.solvers)):
+            rate = profiles.success_rate(t.final[idx][:, j:j + 1, :], t.best[idx], TAUS[0])[0]
+            why = Counter(w for w in t.why[idx][:, j, :][t.real[idx][:, j, :]] if w)
+            cells.append(f"{100 * rate:.0f} %" + (f" ({why.most_common(1)[0][0].split(':')[0]})" if why else ""))
+        lines.append(f"| {g} | {len(idx)} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _plot_profiles(t: Table, path: Path) -> None:
+    from autotune.plots import plot_profiles
+
+    panels = [[], [], []]
+    for tau in TAUS:
+        evals, wall = _costs(t, tau)
+        for row, (title, curve, xlabel) in zip(panels, (
+                ("performance profile: evaluations", profiles.performance_profile(evals), "log2 ratio to the best"),
+                ("performance profile: wall time", profiles.performance_profile(wall), "log2 ratio to the best"),
+                ("data profile", profiles.data_profile(evals, t.n_vars()), "budget, units of (n + 1) evaluations"))):
+            x, mean, lo, hi = curve
+            row.append({"x": x, "mean": mean, "lower": lo, "upper": hi, "title": f"{title}, tau = {tau:g}",
+                        "xlabel": xlabel})
+    plot_profiles(panels, t.solvers, path, "fraction of problems solved")
+
+
+def _write_csv(path: Path, header: list[str], rows) -> None:
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        w.writerows(rows)
+
+
+def write_report(out, comparison, rows: list[dict]) -> Path:
+    """``out/report.md``, ``out/runs.csv``, ``out/best_known.csv``, ``out/solvers.csv``, ``out/profiles.png``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    suite = comparison.suite
+    n_jobs = len(comparison.runs())
+    now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    lines = [f"# Solver comparison: {suite.title or suite.name}", "",
+             f"{now} · suite `{suite.name}` ({suite.path}) · {len(rows)} of {n_jobs} jobs stored"
+             + ("" if len(rows) == n_jobs else " (partial: run the same command again to resume)") + ".", "",
+             f"Source: {suite.source}", ""]
+    lines += [f"- {n}" for n in suite.notes]
+    lines += ["", "## What was run", "",
+              f"- Solvers: {', '.join(comparison.solvers)}; stochastic ones over {comparison.repeats} seeds "
+              "(0 .. repeats-1), deterministic ones once.",
+              f"- Budget: {comparison.budget_evals or 'the tuner default (2000 solver evaluations, 60 s)'} per run; "
+              "every run is a whole certified tune (`autotune.tune.tune`: geometric starts, the solver, the "
+              "certificate).",
+              f"- Box: {', '.join(f'{k} in {v}' for k, v in suite.controller.items())}; families "
+              f"{', '.join(suite.families)}.",
+              "- Specifications (closed-loop stability is a constraint of every tune):"]
+    for s in suite.specifications:
+        cons = ", ".join(f"{c['metric']} {c['op']} {c['bound']:g}" for c in s.constraints) or "none"
+        lines.append(f"  - `{s.id}`: minimise {s.objective.get('metric')} s.t. {cons}")
+    if not rows:
+        lines += ["", "No job has finished yet."]
+        (out / "report.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+        return out / "report.md"
+    t = Table(comparison, rows)
+    solved = int(np.sum(~np.isnan(t.best)))
+    lines += ["- Targets: a run succeeds at tau when its design is certified feasible and its certified objective "
+              "f satisfies f - f_best <= tau |f_best|, f_best the best certified value any run found on the "
+              f"problem (the best-known value; {solved} of {len(t.problems)} problems have one). Profiles use "
+              "OptiProfiler's convergence test f_k <= f_best + tau (f_0 - f_best) on each run's history of best "
+              "feasible objective against evaluations (f_0: the worst first feasible value of the problem's runs); "
+              "a run whose final design fails its certificate never converges.", "",
+              "## Per solver", ""] + _solver_table(t)
+    lines += ["", "## By plant group (success at tau = 1e-2; the most frequent failure in brackets)", ""]
+    lines += _group_table(t)
+    _plot_profiles(t, out / "profiles.png")
+    lines += ["", "## Profiles", "", "![performance and data profiles](profiles.png)", "",
+              "Rows: performance profile on evaluations, on wall time, data profile; columns: tau = "
+              + ", ".join(f"{tau:g}" for tau in TAUS) + ". Bands: min-max over the seeds of stochastic solvers."]
+    unsolved = [p for p, b in zip(t.problems, t.best) if math.isnan(b)]
+    if unsolved:
+        lines += ["", f"## Problems without a certified design ({len(unsolved)})", ""]
+        lines += [f"- {'/'.join(p)}" for p in unsolved[:50]] + (["- ..."] if len(unsolved) > 50 else [])
+    lines += ["", "Tables: `runs.csv` (every run), `best_known.csv` (the best value per problem and who found it), "
+              "`solvers.csv` (the per-solver table)."]
+    (out / "report.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    _write_csv(out / "runs.csv",
+               ["plant", "specification", "family", "solver", "repeat", "status", "feasible", "objective", "gap",
+                "evaluations", "nfev", "wall_s", "cpu_s", "ms", "controller", "error"],
+               [[r["plant"], r["specification"], r["family"], r["solver"], r["repeat"], r.get("status"),
+                 r.get("feasible"), r.get("objective"), _gap_of(t, r), r.get("evaluations"), r.get("nfev"),
+                 r.get("wall_s"), r.get("cpu_s"), r.get("ms"), _controller_text(r.get("controller")),
+                 r.get("error", "")] for r in rows])
+    best_rows = []
+    for i, p in enumerate(t.problems):
+        who = sorted({t.solvers[j] for j, r in zip(*np.nonzero(t.final[i] == t.best[i]))}) if not math.isnan(
+            t.best[i]) else []
+        best_rows.append([*p, t.group[i], "" if math.isnan(t.best[i]) else repr(float(t.best[i])), " ".join(who)])
+    _write_csv(out / "best_known.csv", ["plant", "specification", "family", "group", "best", "found_by"], best_rows)
+    table = _solver_table(t)
+    _write_csv(out / "solvers.csv", [c.strip() for c in table[0].strip("|").split("|")],
+               [[c.strip() for c in line.strip("|").split("|")] for line in table[2:]])
+    return out / "report.md"
+
+
+def _gap_of(t: Table, r: dict):
+    i = t.problems.index((r["plant"], r["specification"], r["family"]))
+    j = t.solvers.index(r["solver"]) if r["solver"] in t.solvers else None
+    if j is None or int(r["repeat"]) >= t.repeats:
+        return ""
+    g = t.gap[i, j, int(r["repeat"])]
+    return "" if not math.isfinite(g) else f"{g:.3e}"
+
+
+def _controller_text(c) -> str:
+    if not isinstance(c, dict):
+        return ""
+    return " ".join(f"{k}={v:.6g}" for k, v in c.items() if isinstance(v, (int, float)))
+

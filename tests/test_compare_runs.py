@@ -1,0 +1,172 @@
+"""``compare-solvers`` end to end on a two-plant suite (issue 12): every (plant, specification, family, solver,
+repeat) a batch job in real worker processes (loky, and a real Dask cluster on loopback), every feasible row
+certified again here by an independent check, the report's tables agreeing with the rows, resume and widening
+without re-running a stored job, and the CLI's contract."""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import math
+
+import numpy as np
+import pytest
+
+from autotune.cli import main
+from autotune.compare.runs import Comparison, ComparisonError, run_comparison
+from autotune.compare.suite import load_suite
+from autotune.evaluation import evaluate
+from autotune.models.controllers import FOPID, loop
+
+SUITE = """schema = "autotune.suite/1"
+name = "tiny"
+title = "two plants"
+source = "tests/test_compare_runs.py"
+notes = ["a third-order lag and a lag with dead time"]
+families = ["pi", "fopi"]
+[controller]
+kp = [0, 100]
+ki = [0, 100]
+lam = [0.05, 1.95]
+[[specification]]
+id = "ise-ms1.4"
+title = "min ISE s.t. Ms <= 1.4"
+objective = { metric = "ise_setpoint" }
+constraints = [{ metric = "ms", op = "<=", bound = 1.4 }]
+[[plant]]
+id = "lag3"
+group = "lags"
+expr = "1/(s + 1)^3"
+[[plant]]
+id = "fotd"
+group = "dead-time"
+expr = "1/(s + 1)"
+delay_s = 0.5
+"""
+SOLVERS = ("nlopt:LN_COBYLA", "scipy:SLSQP", "nlopt:GN_ISRES")
+
+
+@pytest.fixture(scope="module")
+def suite_file(tmp_path_factory):
+    d = tmp_path_factory.mktemp("suite")
+    (d / "tiny.toml").write_text(SUITE)
+    return d / "tiny.toml"
+
+
+@pytest.fixture(scope="module")
+def comparison(suite_file):
+    return Comparison(load_suite(suite_file).select(families=["pi"]), SOLVERS, repeats=2, budget_evals=300)
+
+
+@pytest.fixture(scope="module")
+def loky_run(comparison, tmp_path_factory):
+    out = tmp_path_factory.mktemp("cmp") / "run"
+    return out, run_comparison(comparison, out, jobs=2, quiet=True)
+
+
+def _ms_dense(plant, c: FOPID) -> float:
+    """sup |1/(1 + L(jw))| on a dense log grid (not the margins code)."""
+    w = np.geomspace(1e-3, 1e3, 200001)
+    L = loop(c, plant).freqresp(w)
+    return float(np.max(np.abs(1.0 / (1.0 + L))))
+
+
+def test_every_job_runs_once_and_every_feasible_row_passes_an_independent_check(comparison, loky_run):
+    out, rows = loky_run
+    # deterministic solvers once, the stochastic one (ISRES) on seeds 0 and 1
+    assert len(rows) == 2 * (1 + 1 + 2) == len(comparison.runs())
+    assert sorted((r["plant"], r["solver"], r["repeat"]) for r in rows) == sorted(
+        (p, s, k) for p in ("lag3", "fotd") for s in SOLVERS for k in range(2 if s == "nlopt:GN_ISRES" else 1))
+    assert all(r["status"] == "ok" for r in rows), [(r["solver"], r["error"]) for r in rows]
+    feasible = [r for r in rows if r["feasible"]]
+    assert len(feasible) >= 4   # COBYLA and SLSQP certify on both plants
+    for r in feasible:
+        problem = comparison.suite.problem(r["plant"], r["specification"], r["family"])
+        c = FOPID(**{k: r["controller"][k] for k in ("kp", "ki", "lam", "kd", "mu", "tf_s")})
+        ev = evaluate(problem, c, "certify")
+        assert ev.feasible and abs(ev.objective - r["objective"]) <= 1e-12 * abs(r["objective"])
+        assert _ms_dense(problem.plant, c) <= 1.4 * (1 + 1e-9), r
+        h = r["history"]   # (evaluations, best feasible search objective), improving
+        assert h and all(a[0] < b[0] and b[1] < a[1] for a, b in zip(h, h[1:])), h
+        assert h[-1][0] <= r["evaluations"] and abs(h[-1][1] - r["objective"]) <= 1e-3 * r["objective"]
+
+
+def test_the_report_tables_agree_with_the_rows(comparison, loky_run):
+    out, rows = loky_run
+    text = (out / "report.md").read_text()
+    assert all(s in text for s in SOLVERS) and "ise-ms1.4" in text and "budget" in text.lower()
+    best = {}
+    for r in rows:
+        if r["feasible"]:
+            best[r["plant"]] = min(best.get(r["plant"], math.inf), r["objective"])
+    with open(out / "best_known.csv") as f:
+        got = {row["plant"]: float(row["best"]) for row in csv.DictReader(f)}
+    assert got == best
+    with open(out / "runs.csv") as f:
+        assert len(list(csv.DictReader(f))) == len(rows)
+    png = (out / "profiles.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
+    import matplotlib.image
+
+    assert matplotlib.image.imread(out / "profiles.png").shape[0] > 500
+
+
+def test_a_second_run_resumes_and_a_wider_one_runs_only_the_new_jobs(comparison, loky_run):
+    out, rows = loky_run
+    again = run_comparison(comparison, out, jobs=1, quiet=True)
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["runs"][-1]["jobs_stored_before"] == len(rows) and meta["runs"][-1]["jobs_run"] == 0
+    assert sorted(json.dumps(r, sort_keys=True) for r in again) == sorted(json.dumps(r, sort_keys=True) for r in rows)
+    wider = Comparison(comparison.suite, SOLVERS, repeats=3, budget_evals=300)
+    got = run_comparison(wider, out, jobs=2, quiet=True, report=False)
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["runs"][-1]["jobs_stored_before"] == len(rows) and meta["runs"][-1]["jobs_run"] == 2  # ISRES seed 2
+    assert len(got) == len(rows) + 2
+
+
+def test_the_dask_path_gives_the_same_rows(comparison, loky_run, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    _, rows = loky_run
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None, silence_logs=logging.ERROR) as cluster:
+        got = run_comparison(comparison, tmp_path / "dask", scheduler=cluster.scheduler_address, quiet=True,
+                             report=False)
+    key = lambda r: (r["plant"], r["solver"], r["repeat"])   # noqa: E731
+    want = {key(r): r for r in rows}
+    assert sorted(map(key, got)) == sorted(want)
+    for r in got:
+        w = want[key(r)]
+        assert r["feasible"] == w["feasible"] and r["controller"] == w["controller"], (r, w)
+        assert r["objective"] == w["objective"] and r["history"] == w["history"]
+
+
+def test_bad_comparisons_are_typed_errors(comparison):
+    with pytest.raises(ComparisonError, match="unknown solver 'nlopt:LN_NOPE'"):
+        Comparison(comparison.suite, ("nlopt:LN_NOPE",))
+    with pytest.raises(ComparisonError, match="listed twice"):
+        Comparison(comparison.suite, ("scipy:SLSQP", "scipy:SLSQP"))
+    with pytest.raises(ComparisonError, match=r"repeats must be an integer in \[1, 100\], got 0"):
+        Comparison(comparison.suite, SOLVERS, repeats=0)
+    with pytest.raises(ComparisonError, match="budget_evals"):
+        Comparison(comparison.suite, SOLVERS, budget_evals=5)
+
+
+def test_cli_contract(suite_file, tmp_path, capsys):
+    out = tmp_path / "cli"
+    code = main(["compare-solvers", str(suite_file), "--out", str(out), "--solvers", "scipy:SLSQP", "--families",
+                 "pi", "--plants", "lag*", "--quiet"])
+    text = capsys.readouterr().out
+    assert code == 0 and "1 of 1 jobs stored, 1 certified feasible" in text and (out / "report.md").is_file()
+    assert main(["compare-solvers", str(suite_file), "--out", str(out), "--solvers", "scipy:SLSQP", "--families",
+                 "pi", "--plants", "lag*", "--report-only"]) == 0
+    for args, msg in ((["--solvers", "nope:X"], "unknown solver 'nope:X'"),
+                      (["--plants", "zz*"], "zz"),
+                      (["--repeats", "0"], "argument --repeats"),
+                      (["--families", "pd"], "pd")):
+        try:
+            code = main(["compare-solvers", str(suite_file), "--out", str(tmp_path / "bad"), *args])
+        except SystemExit as exc:   # argparse's own errors (exit 2, one line)
+            code = exc.code
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code == 2 and len(err) == 1 and err[0].startswith("autotune: error:") and msg in err[0], (args, err)
