@@ -73,9 +73,10 @@ def _ms_dense(plant, c: FOPID) -> float:
 
 
 def test_every_job_runs_once_and_every_feasible_row_passes_an_independent_check(comparison, loky_run):
-    out, rows = loky_run
-    # deterministic solvers once, the stochastic one (ISRES) on seeds 0 and 1
-    assert len(rows) == 2 * (1 + 1 + 2) == len(comparison.runs())
+    out, all_rows = loky_run
+    # deterministic solvers once, the stochastic one (ISRES) on seeds 0 and 1, and one rules job per plant
+    assert len(all_rows) == 2 * (1 + 1 + 2 + 1) == len(comparison.runs())
+    rows = [r for r in all_rows if r["solver"] != "rules"]
     assert sorted((r["plant"], r["solver"], r["repeat"]) for r in rows) == sorted(
         (p, s, k) for p in ("lag3", "fotd") for s in SOLVERS for k in range(2 if s == "nlopt:GN_ISRES" else 1))
     assert all(r["status"] == "ok" for r in rows), [(r["solver"], r["error"]) for r in rows]
@@ -94,6 +95,7 @@ def test_every_job_runs_once_and_every_feasible_row_passes_an_independent_check(
 
 def test_the_report_tables_agree_with_the_rows(comparison, loky_run):
     out, rows = loky_run
+    rows = [r for r in rows if r["solver"] != "rules"]
     text = (out / "report.md").read_text()
     assert all(s in text for s in SOLVERS) and "ise-ms1.4" in text and "budget" in text.lower()
     best = {}
@@ -133,6 +135,8 @@ def test_the_dask_path_gives_the_same_rows(comparison, loky_run, tmp_path):
         got = run_comparison(comparison, tmp_path / "dask", scheduler=cluster.scheduler_address, quiet=True,
                              report=False)
     key = lambda r: (r["plant"], r["solver"], r["repeat"])   # noqa: E731
+    rows = [r for r in rows if r["solver"] != "rules"]
+    got = [r for r in got if r["solver"] != "rules"]
     want = {key(r): r for r in rows}
     assert sorted(map(key, got)) == sorted(want)
     for r in got:
@@ -157,7 +161,7 @@ def test_cli_contract(suite_file, tmp_path, capsys):
     code = main(["compare-solvers", str(suite_file), "--out", str(out), "--solvers", "scipy:SLSQP", "--families",
                  "pi", "--plants", "lag*", "--quiet"])
     text = capsys.readouterr().out
-    assert code == 0 and "1 of 1 jobs stored, 1 certified feasible" in text and (out / "report.md").is_file()
+    assert code == 0 and "2 of 2 jobs stored, 1 certified feasible" in text and (out / "report.md").is_file()
     assert main(["compare-solvers", str(suite_file), "--out", str(out), "--solvers", "scipy:SLSQP", "--families",
                  "pi", "--plants", "lag*", "--report-only"]) == 0
     for args, msg in ((["--solvers", "nope:X"], "unknown solver 'nope:X'"),
@@ -170,3 +174,30 @@ def test_cli_contract(suite_file, tmp_path, capsys):
             code = exc.code
         err = capsys.readouterr().err.strip().splitlines()
         assert code == 2 and len(err) == 1 and err[0].startswith("autotune: error:") and msg in err[0], (args, err)
+
+
+def test_rules_are_certified_under_the_same_specification_and_the_tuned_pi_is_never_worse(comparison, loky_run):
+    """On e^{-0.5 s}/(s + 1) the FOTD fit through the exact ultimate point is the plant itself, so the AMIGO PI is
+    the rule's own on (K, L, T) = (1, 0.5, 1) (tuning_rules.fotd_rules); its certified ISE is the evaluation's, and
+    the tuned PI (min ISE s.t. the same Ms <= 1.4) is no worse where that PI meets Ms <= 1.4."""
+    from autotune.analysis.tuning_rules import fotd_rules
+
+    out, rows = loky_run
+    rules = {r["plant"]: {x["rule"]: x for x in r["rules"]} for r in rows if r["solver"] == "rules"}
+    assert set(rules) == {"lag3", "fotd"} and all(set(v) == {"amigo_pi", "relay_zn_pi", "f_migo"}
+                                                  for v in rules.values())
+    want = fotd_rules(1.0, 0.5, 1.0)["amigo_pi_fotd"]
+    got = rules["fotd"]["amigo_pi"]
+    assert got["controller"]["kp"] == pytest.approx(want.kp, rel=1e-9)
+    assert got["controller"]["ki"] == pytest.approx(want.ki, rel=1e-9)
+    problem = comparison.suite.problem("fotd", "ise-ms1.4", "pi")
+    ev = evaluate(problem, want, "certify")
+    assert got["objective"] == pytest.approx(ev.objective, rel=1e-9) and got["ms"] == pytest.approx(ev.values["ms"])
+    cobyla = {r["plant"]: r for r in rows if r["solver"] == "nlopt:LN_COBYLA"}
+    for plant, rs in rules.items():
+        if rs["amigo_pi"]["feasible"]:
+            assert cobyla[plant]["objective"] <= rs["amigo_pi"]["objective"] * (1 + 1e-9)
+    text = (out / "report.md").read_text()
+    assert "Controllers against tuning rules" in text and (out / "rules_ise-ms1.4.png").is_file()
+    with open(out / "rules.csv") as f:
+        assert len(list(csv.DictReader(f))) == 2

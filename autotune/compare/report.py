@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from autotune.compare import profiles
+from autotune.compare.rules import RULES
 
 TAUS = (1e-2, 1e-4, 1e-6)
 #: a certified run this far (relative) above the best value is called a local optimum
@@ -179,6 +180,97 @@ def _write_csv(path: Path, header: list[str], rows) -> None:
         w.writerows(rows)
 
 
+#: the tuned controllers the rules are compared with: the default solver's, else the best-known value
+DEFAULT_SOLVER = "nlopt:LN_COBYLA"
+_RATIOS = (("amigo_pi", "pi", "AMIGO PI / tuned PI"), ("relay_zn_pi", "pi", "relay-ZN PI / tuned PI"),
+           ("fopi", "pi", "tuned FO-PI / tuned PI"), ("f_migo", "fopi", "F-MIGO FO-PI / tuned FO-PI"))
+
+
+def _tuned(t: Table, solver: str | None) -> dict:
+    """(plant, spec, family) -> the tuned controller's certified objective (nan when none)."""
+    out = {}
+    j = t.solvers.index(solver) if solver in t.solvers else None
+    for i, p in enumerate(t.problems):
+        out[p] = float(t.final[i, j, 0]) if j is not None else float(t.best[i])
+    return out
+
+
+def rules_table(t: Table, rule_rows: list[dict], comparison) -> list[dict]:
+    """One row per (plant, specification): the tuned PI and FO-PI and each rule's certified objective and Ms."""
+    solver = DEFAULT_SOLVER if DEFAULT_SOLVER in t.solvers else None
+    tuned = _tuned(t, solver)
+    groups = {p.id: p.group for p in comparison.suite.plants}
+    out = []
+    for r in rule_rows:
+        row = {"plant": r["plant"], "specification": r["specification"], "group": groups.get(r["plant"], "?"),
+               "pi": tuned.get((r["plant"], r["specification"], "pi"), math.nan),
+               "fopi": tuned.get((r["plant"], r["specification"], "fopi"), math.nan)}
+        for rule in r.get("rules") or []:
+            row[rule["rule"]] = _finite(rule["objective"]) if rule["feasible"] else math.nan
+            row[rule["rule"] + "_any"] = _finite(rule["objective"])   # its ISE whether or not it meets the spec
+            row[rule["rule"] + "_ms"] = _finite(rule["ms"])
+            row[rule["rule"] + "_why"] = rule.get("why", "")
+        out.append(row)
+    return out
+
+
+def _ratio(row: dict, a: str, b: str) -> float:
+    x, y = row.get(a, math.nan), row.get(b, math.nan)
+    return x / y if math.isfinite(x) and math.isfinite(y) and y > 0 else math.nan
+
+
+def _rules_section(t: Table, rule_rows: list[dict], comparison, out: Path) -> list[str]:
+    from autotune.plots import plot_distributions
+
+    table = rules_table(t, rule_rows, comparison)
+    if not table:
+        return []
+    who = DEFAULT_SOLVER if DEFAULT_SOLVER in t.solvers else "the best-known value"
+    lines = ["", "## Controllers against tuning rules", "",
+             f"Tuned: {who}'s certified design per plant. Rules (`autotune.compare.rules`): AMIGO PI on the FOTD model "
+             "through the static gain and the exact ultimate point, Ziegler-Nichols PI from a relay experiment, "
+             "F-MIGO FO-PI on the same FOTD model; each certified under the same specification. A ratio is of "
+             "certified objectives (< 1: the numerator is better); a rule's design that misses the specification "
+             "has no ratio (counted in 'misses').", ""]
+    for spec in comparison.suite.specifications:
+        rows = [r for r in table if r["specification"] == spec.id]
+        if not rows:
+            continue
+        lines += [f"### `{spec.id}`", "",
+                  "| group | plants | " + " | ".join(f"{name}: median (n)" for *_, name in _RATIOS)
+                  + " | AMIGO PI misses | relay-ZN misses | F-MIGO misses |",
+                  "|---|---:|" + "---|" * (len(_RATIOS) + 3)]
+        for g in sorted({r["group"] for r in rows}):
+            rs = [r for r in rows if r["group"] == g]
+            cells = []
+            for a, b, _ in _RATIOS:
+                v = [x for x in (_ratio(r, a, b) for r in rs) if math.isfinite(x)]
+                cells.append(f"{np.median(v):.3f} ({len(v)})" if v else "-")
+            miss = [sum(1 for r in rs if math.isfinite(r.get(k + "_any", math.nan))
+                        and not math.isfinite(r.get(k, math.nan))) for k in RULES]
+            lines.append(f"| {g} | {len(rs)} | " + " | ".join(cells) + " | " + " | ".join(map(str, miss)) + " |")
+        ms = next((c["bound"] for c in spec.constraints if c["metric"] == "ms" and c["op"] == "<="), None)
+        worse = [r["plant"] for r in rows if math.isfinite(r.get("amigo_pi", math.nan)) and
+                 not r["pi"] <= r["amigo_pi"] * (1 + 1e-9)]
+        untuned = [r["plant"] for r in rows if not math.isfinite(r["pi"])]
+        lines += ["", f"Tuned PI certified on {len(rows) - len(untuned)} of {len(rows)} plants"
+                  + (f" (none on {', '.join(untuned[:10])})" if untuned else "")
+                  + (f", each meeting Ms <= {ms:g}" if ms is not None else "") + "; worse in the objective than the "
+                  f"AMIGO PI where that PI also meets the specification: {len(worse)} plants"
+                  + (f" ({', '.join(worse[:10])})" if worse else "") + "."]
+        name = f"rules_{spec.id}.png"
+        groups = {nm: [_ratio(r, a, b) for r in rows] for a, b, nm in _RATIOS}
+        plot_distributions(groups, out / name, "ratio of certified objectives",
+                           f"{spec.id}: rules and FO-PI against the tuned PI (and F-MIGO against the tuned FO-PI)",
+                           log=True)
+        lines += ["", f"![ratios]({name})", ""]
+    keys = ["plant", "specification", "group", "pi", "fopi"] + [f"{k}{x}" for k in RULES
+                                                                  for x in ("", "_ms", "_why")]
+    _write_csv(out / "rules.csv", keys, [[r.get(k, "") for k in keys] for r in table])
+    lines += ["Per plant: `rules.csv` (a rule's objective is empty where its design misses the specification)."]
+    return lines
+
+
 def write_report(out, comparison, rows: list[dict]) -> Path:
     """``out/report.md``, ``out/runs.csv``, ``out/best_known.csv``, ``out/solvers.csv``, ``out/profiles.png``."""
     out = Path(out)
@@ -207,6 +299,12 @@ def write_report(out, comparison, rows: list[dict]) -> Path:
         lines += ["", "No job has finished yet."]
         (out / "report.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
         return out / "report.md"
+    rule_rows = [r for r in rows if r["solver"] == "rules" and r.get("status") == "ok"]
+    rows = [r for r in rows if r["solver"] != "rules"]
+    if not rows:
+        lines += ["", "No solver run has finished yet."]
+        (out / "report.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+        return out / "report.md"
     t = Table(comparison, rows)
     solved = int(np.sum(~np.isnan(t.best)))
     lines += ["- Targets: a run succeeds at tau when its design is certified feasible and its certified objective "
@@ -222,6 +320,7 @@ def write_report(out, comparison, rows: list[dict]) -> Path:
     lines += ["", "## Profiles", "", "![performance and data profiles](profiles.png)", "",
               "Rows: performance profile on evaluations, on wall time, data profile; columns: tau = "
               + ", ".join(f"{tau:g}" for tau in TAUS) + ". Bands: min-max over the seeds of stochastic solvers."]
+    lines += _rules_section(t, rule_rows, comparison, out)
     unsolved = [p for p, b in zip(t.problems, t.best) if math.isnan(b)]
     if unsolved:
         lines += ["", f"## Problems without a certified design ({len(unsolved)})", ""]

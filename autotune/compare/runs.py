@@ -1,4 +1,5 @@
-"""A solver comparison as batch jobs: every (plant, specification, family, solver, repeat) of a suite is one job.
+"""A solver comparison as batch jobs: every (plant, specification, family, solver, repeat) of a suite is one job,
+and the tuning rules' controllers under every (plant, specification) one more.
 
 :class:`Comparison` names what is compared (a suite and its selection, the solvers, the repeats of the stochastic
 ones, the evaluation budget); :func:`run_comparison` runs its jobs on the batch runner (joblib's loky workers or a
@@ -23,9 +24,14 @@ from autotune.batch.runner import Job, Outcome, make_backend
 from autotune.batch.store import Store
 from autotune.batch.study import content_hash
 from autotune.compare import DEFAULT_JOB_TIMEOUT_S, DEFAULT_REPEATS
+from autotune.compare.rules import rules_job
 from autotune.compare.suite import Suite
 from autotune.errors import AutotuneError
 
+
+
+#: the solver name of a rules job (the tuning rules' controllers, certified)
+RULES = "rules"
 
 
 class ComparisonError(AutotuneError, ValueError):
@@ -60,6 +66,9 @@ class Comparison:
     solvers: tuple[str, ...]
     repeats: int = DEFAULT_REPEATS
     budget_evals: int | None = None
+    #: also certify the tuning rules' controllers (:mod:`autotune.compare.rules`) under every (plant,
+    #: specification): one job each, solver ``"rules"``
+    rules: bool = True
 
     def __post_init__(self):
         from autotune.solvers import get_solver
@@ -106,12 +115,17 @@ class Comparison:
 
     def runs(self) -> list[Run]:
         """Every job, plant by plant (so a partial comparison covers whole plants)."""
-        return [Run(p.id, s.id, f, v, r) for p in self.suite.plants for s in self.suite.specifications
-                for f in self.suite.families for v in self.solvers for r in range(self.repeats_of(v))]
+        rules = self.rules and bool({"pi", "fopi"} & set(self.suite.families))
+        return [run for p in self.suite.plants for s in self.suite.specifications for run in (
+            [Run(p.id, s.id, f, v, r) for f in self.suite.families for v in self.solvers
+             for r in range(self.repeats_of(v))] + ([Run(p.id, s.id, "pi", RULES, 0)] if rules else []))]
 
     def key(self, run: Run) -> str:
         plant = next(p for p in self.suite.plants if p.id == run.plant)
         spec = next(s for s in self.suite.specifications if s.id == run.specification)
+        if run.solver == RULES:   # the rules' controllers do not depend on the box, the solver or a seed
+            return content_hash({"autotune": __version__, "kind": "rules", "plant": plant.table,
+                                 "objective": spec.objective, "constraints": list(spec.constraints)})
         return content_hash({"autotune": __version__, "kind": "compare", "plant": plant.table,
                              "objective": spec.objective, "constraints": list(spec.constraints),
                              "controller": self.suite.controller, "family": run.family, "solver": run.solver,
@@ -152,6 +166,8 @@ def _num(v):
 # ---------------------------------------------------------------------------------------------- the run
 def _row(run: Run, out: Outcome) -> dict:
     row = dict(out.value) if out.status == "ok" and isinstance(out.value, dict) else {}
+    if out.status == "ok" and isinstance(out.value, list):   # a rules job: one entry per rule
+        row = {"rules": out.value}
     row.update({"plant": run.plant, "specification": run.specification, "family": run.family,
                 "solver": run.solver, "repeat": run.repeat, "seed": run.seed, "status": out.status,
                 "error": out.error, "wall_s": float(out.wall_s)})
@@ -202,8 +218,11 @@ def run_comparison(comparison: Comparison, out, jobs: int = 1, client=None, sche
                 pk = (r.plant, r.specification, r.family)
                 if pk not in problems:
                     problems[pk] = comparison.suite.problem(*pk)
-                batch.append(Job(keys[r], compare_job, (problems[pk], r.solver, r.seed, comparison.budget_evals),
-                                 {"run": r}))
+                if r.solver == RULES:
+                    batch.append(Job(keys[r], rules_job, (problems[pk],), {"run": r}))
+                else:
+                    batch.append(Job(keys[r], compare_job, (problems[pk], r.solver, r.seed,
+                                                            comparison.budget_evals), {"run": r}))
             b.run(batch, on_outcome, job_timeout_s)
     except KeyboardInterrupt:
         if b is not None:
