@@ -201,3 +201,43 @@ def test_rules_are_certified_under_the_same_specification_and_the_tuned_pi_is_ne
     assert "Controllers against tuning rules" in text and (out / "rules_ise-ms1.4.png").is_file()
     with open(out / "rules.csv") as f:
         assert len(list(csv.DictReader(f))) == 2
+
+
+def test_ctrl_c_keeps_every_finished_job_and_the_same_command_resumes(suite_file, tmp_path):
+    """SIGINT to a running ``autotune compare-solvers`` after its first stored job: exit 130 with the note naming
+    what is stored and how to resume; the same command then runs only the jobs not stored."""
+    import os
+    import signal
+    import sqlite3
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "int"
+    cmd = [sys.executable, "-m", "autotune.cli", "compare-solvers", str(suite_file), "--out", str(out),
+           "--solvers", "nlopt:LN_COBYLA,scipy:SLSQP", "--families", "pi,fopi", "--quiet"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         env=dict(os.environ, MPLBACKEND="Agg"))
+
+    def stored() -> int:
+        try:
+            with sqlite3.connect(f"file:{out / 'results.sqlite'}?mode=ro", uri=True) as c:
+                return c.execute("SELECT COUNT(*) FROM results").fetchone()[0]
+        except sqlite3.Error:
+            return 0
+
+    t0 = time.monotonic()
+    while stored() == 0 and p.poll() is None and time.monotonic() - t0 < 120:
+        time.sleep(0.2)
+    assert p.poll() is None, p.communicate()[1][-2000:]
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    n = stored()
+    total = 2 * (2 * 2 + 1)   # 2 plants x (2 families x 2 solvers + rules)
+    assert p.returncode == 130 and 1 <= n < total, (p.returncode, n, err)
+    assert f"{n} of {total} jobs are stored" in err and "run the same command again" in err, err
+    r = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, MPLBACKEND="Agg"), timeout=600)
+    assert r.returncode == 0 and f"{total} of {total} jobs stored" in r.stdout, (r.stdout, r.stderr)
+    meta = json.loads((out / "meta.json").read_text())
+    assert [x["status"] for x in meta["runs"]] == ["interrupted", "complete"]
+    assert meta["runs"][-1]["jobs_stored_before"] == n and meta["runs"][-1]["jobs_run"] == total - n

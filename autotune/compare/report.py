@@ -24,6 +24,8 @@ from autotune.compare.rules import RULES
 TAUS = (1e-2, 1e-4, 1e-6)
 #: a certified run this far (relative) above the best value is called a local optimum
 LOCAL_GAP = 1e-2
+#: report.md lists the best-known value of every problem up to this many (best_known.csv always)
+MAX_BEST_ROWS_SHOWN = 60
 
 
 def _finite(v) -> float:
@@ -320,6 +322,16 @@ def write_report(out, comparison, rows: list[dict]) -> Path:
     lines += ["", "## Profiles", "", "![performance and data profiles](profiles.png)", "",
               "Rows: performance profile on evaluations, on wall time, data profile; columns: tau = "
               + ", ".join(f"{tau:g}" for tau in TAUS) + ". Bands: min-max over the seeds of stochastic solvers."]
+    best_rows = []
+    for i, p in enumerate(t.problems):
+        who = sorted({t.solvers[j] for j, _ in zip(*np.nonzero(t.final[i] == t.best[i]))}) if not math.isnan(
+            t.best[i]) else []
+        best_rows.append([*p, t.group[i], "" if math.isnan(t.best[i]) else repr(float(t.best[i])), " ".join(who)])
+    if len(best_rows) <= MAX_BEST_ROWS_SHOWN:
+        lines += ["", "## Best-known values", "", "| plant | specification | family | best | found by |",
+                  "|---|---|---|---:|---|"]
+        lines += [f"| {a} | {b} | {c} | {_fmt(float(v) if v else math.nan, '.8g')} | {w or '-'} |"
+                  for a, b, c, _, v, w in best_rows]
     lines += _rules_section(t, rule_rows, comparison, out)
     unsolved = [p for p, b in zip(t.problems, t.best) if math.isnan(b)]
     if unsolved:
@@ -335,11 +347,6 @@ def write_report(out, comparison, rows: list[dict]) -> Path:
                  r.get("feasible"), r.get("objective"), _gap_of(t, r), r.get("evaluations"), r.get("nfev"),
                  r.get("wall_s"), r.get("cpu_s"), r.get("ms"), _controller_text(r.get("controller")),
                  r.get("error", "")] for r in rows])
-    best_rows = []
-    for i, p in enumerate(t.problems):
-        who = sorted({t.solvers[j] for j, r in zip(*np.nonzero(t.final[i] == t.best[i]))}) if not math.isnan(
-            t.best[i]) else []
-        best_rows.append([*p, t.group[i], "" if math.isnan(t.best[i]) else repr(float(t.best[i])), " ".join(who)])
     _write_csv(out / "best_known.csv", ["plant", "specification", "family", "group", "best", "found_by"], best_rows)
     table = _solver_table(t)
     _write_csv(out / "solvers.csv", [c.strip() for c in table[0].strip("|").split("|")],
