@@ -367,3 +367,18 @@ def test_never_worse_than_a_feasible_point_the_search_visited(solver, plant):
     assert r.feasible and r.history, (r.status, r.notes)
     best_seen = min(f for _, f in r.history)
     assert r.objective <= best_seen * (1 + VISITED_BETTER), (r.objective, best_seen, r.notes)
+
+
+@pytest.mark.parametrize("solver", [s for s in names() if _installed(s)])
+def test_every_adapter_keeps_to_its_evaluation_budget(solver):
+    """A solver comparison gives every run the same budget (compare-solvers --budget-evals): the exact
+    evaluations an adapter makes stay within max_evals (casadi's ipopt, which counts iterations, within one
+    iteration's 2 n + 2 more). Before: differential evolution made 383 of 60 (its population's constraints were
+    not counted against the budget), DIRECT through AUGLAG 82, multistart 3055 of 1000 (each local run had the
+    whole budget), ipopt 287."""
+    from benchmarks.amigo import problem as amigo_problem
+
+    plain = compile_problem(amigo_problem("1/(s + 1)^3", 0.0, "fopi"))
+    r = get_solver(solver).solve(plain, plain.x0, Options(max_evals=60, max_time_s=30))
+    slack = 2 * plain.n + 2 if solver.startswith("casadi") else 0
+    assert r.nfev <= 60 + slack, (r.nfev, r.status)

@@ -36,7 +36,8 @@ returns with the exact analysis. What is a surrogate, and what is not:
 Every smooth constraint aims inside by the tuner's backoff (``spec["backoff"]`` times the
 constraint's scale), as the plain problem does. ipopt runs with a limited-memory Hessian
 (the callbacks have first derivatives only), from x0, with bounds [0, 1] on u,
-``max_iter = options.max_evals`` and ``max_cpu_time = options.max_time_s``.
+``max_iter = options.max_evals // (2 n + 2)`` (an iteration costs about that many exact evaluations: the budget holds
+approximately) and ``max_cpu_time = options.max_time_s``.
 """
 
 from __future__ import annotations
@@ -281,7 +282,10 @@ class CasadiIpopt(Solver):
         z = ca.vertcat(u, *extra_vars)
         nlp = {"x": z, "f": obj, "g": ca.vertcat(*g_list)}
         ipopt = {
-            "print_level": 0, "sb": "yes", "max_iter": int(max(options.max_evals, 1)),
+            # the budget is of exact evaluations; an iteration costs about 2 n + 2 of them (the central-difference
+            # Jacobian and the step), so the iteration limit follows (ipopt cannot be stopped from a callback
+            # without printing its traceback)
+            "print_level": 0, "sb": "yes", "max_iter": int(max(options.max_evals // (2 * n + 2), 1)),
             "max_cpu_time": float(options.max_time_s), "hessian_approximation": "limited-memory",
             "tol": 1e-9, "constr_viol_tol": 1e-10, "acceptable_tol": 1e-6, "acceptable_constr_viol_tol": 1e-8,
             "mu_strategy": "adaptive",

@@ -85,16 +85,32 @@ class MultiStart(Solver):
     def solve(self, problem: PlainProblem, x0, options: Options = Options()) -> SolverResult:
         from autotune.solvers import get_solver
 
+        import dataclasses
+        import time
+
         inner = get_solver({"LN_COBYLA": "nlopt:LN_COBYLA", "SLSQP": "scipy:SLSQP"}[self.local])
-        starts = starting_points(problem, n=max(24, 6 * self.k), seed=options.seed, options=options)[: self.k]
-        best, nfev, wall = None, 0, 0.0
-        for u0 in starts:
-            r = inner.solve(problem, u0, _start_steps(problem, u0, options))
+        t0 = time.perf_counter()
+        n_sample = max(24, 6 * self.k)
+        starts = starting_points(problem, n=n_sample, seed=options.seed, options=options)[: self.k]
+        best, nfev, wall = None, n_sample, 0.0
+        for i, u0 in enumerate(starts):
+            # the budgets are the whole run's (the sample included): each local run gets its share of what is left
+            left_evals = options.max_evals - nfev
+            left_s = options.max_time_s - (time.perf_counter() - t0)
+            if left_evals < 2 * (problem.n + 1) or left_s <= 0:
+                break
+            share = dataclasses.replace(options, max_evals=max(left_evals // (len(starts) - i), 2 * (problem.n + 1)),
+                                        max_time_s=left_s / (len(starts) - i))
+            r = inner.solve(problem, u0, _start_steps(problem, u0, share))
             nfev, wall = nfev + r.nfev, wall + r.wall_s
             feasible = bool(np.all(problem.g(r.x) <= 1e-9))
             key = (not feasible, r.fun)
             if best is None or key < best[0]:
                 best = (key, r)
+        if best is None:   # the sample alone spent the budget
+            u = starts[0]
+            return SolverResult(u, float(problem.f(u)), Status.MAX_EVALUATIONS, nfev, time.perf_counter() - t0,
+                                "the start sample spent the evaluation or time budget")
         r = best[1]
         status = r.status if not best[0][0] else Status.INFEASIBLE
         return SolverResult(r.x, r.fun, status, nfev, wall, f"best of {len(starts)} starts: {r.message}", r.native_status)

@@ -36,6 +36,8 @@ class NloptSolver(Solver):
         n, m = problem.n, problem.n_constraints
 
         def f(x, grad):
+            if c.out_of_budget():   # the whole run's budget, whatever nlopt counts (AUGLAG's inner runs, g's points)
+                raise nlopt.ForcedStop()
             if grad.size:
                 f0, jac = finite_difference_gradient(c.f, x, problem.lb, problem.ub)
                 grad[:] = jac[0]
@@ -43,6 +45,8 @@ class NloptSolver(Solver):
             return c.f(x)
 
         def g(result, x, grad):
+            if c.out_of_budget():
+                raise nlopt.ForcedStop()
             if grad.size:
                 g0, jac = finite_difference_gradient(c.g, x, problem.lb, problem.ub)
                 grad[:, :] = jac
@@ -81,6 +85,9 @@ class NloptSolver(Solver):
         except nlopt.RoundoffLimited:
             code, x = nlopt.ROUNDOFF_LIMITED, (c.best[1] if c.best else x0)
             fun = c.best[0] if c.best else np.nan
+        except nlopt.ForcedStop:   # the budget ran out inside a callback: the best feasible point seen
+            code = nlopt.MAXEVAL_REACHED if c.out_of_budget() == Status.MAX_EVALUATIONS else nlopt.MAXTIME_REACHED
+            x, fun = (c.best[1], c.best[0]) if c.best else (x0, np.nan)
         except (RuntimeError, ValueError, getattr(nlopt, "exception", RuntimeError)) as exc:
             # nlopt's generic failure (e.g. SLSQP's "inequality constraints incompatible" on a box where
             # every point is infeasible): FAILURE, at the best feasible point seen if any

@@ -33,6 +33,8 @@ class ScipySolver(Solver):
             return c.f(x)
 
         def g(x):
+            if c.out_of_budget():   # differential evolution evaluates the constraints of a population too
+                raise _Budget()
             return -c.g(x)  # scipy: fun(x) >= 0
 
         # forward differences with a 1e-5 step: the exact metrics have kinks at the 1e-6 level
