@@ -60,8 +60,9 @@ class Table:
             self.rows[k] = r
             self.wall[k] = _finite(r.get("wall_s"))
             self.evals[k] = _finite(r.get("evaluations"))
-            if r.get("status") != "ok":
-                self.why[k] = f"job {r.get('status')}"
+            if r.get("status") != "ok":   # the job's class of error: "job error (AnalysisError)", "job timeout"
+                kind = str(r.get("error") or "").split(":")[0].strip()
+                self.why[k] = f"job {r.get('status')}" + (f" ({kind})" if kind and r.get("status") == "error" else "")
             elif not r.get("feasible"):
                 self.why[k] = f"certificate: not feasible ({r.get('tune_status')})"
             else:
