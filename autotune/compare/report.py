@@ -58,7 +58,7 @@ class Table:
                 continue
             self.ran[k] = True
             self.rows[k] = r
-            self.wall[k] = _finite(r.get("wall_s"))
+            self.wall[k] = _finite(r.get("tune_wall_s", r.get("wall_s")))   # the tune's own, after the warm-up
             self.evals[k] = _finite(r.get("evaluations"))
             if r.get("status") != "ok":   # the job's class of error: "job error (AnalysisError)", "job timeout"
                 kind = str(r.get("error") or "").split(":")[0].strip()

@@ -138,14 +138,25 @@ def compare_job(problem, solver: str, seed: int, budget_evals: int | None) -> di
     import dataclasses
     import warnings
 
+    from autotune.evaluation import evaluate
+    from autotune.solvers import get_solver
     from autotune.tune import default_options, tune
 
     opts = default_options(problem, seed)
     if budget_evals is not None:
         opts = dataclasses.replace(opts, max_evals=budget_evals)
-    c0 = time.process_time()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
+        # warm up before the clock starts: the solver's library imported, the plant's cached kernels and
+        # frequency grids filled (by content), so the first job of a worker or of a plant pays no more than
+        # the others and wall-time profiles compare solvers, not their place in the queue
+        get_solver(solver).available()
+        try:
+            lo = [b[1] + 0.1 * (b[2] - b[1]) for b in problem.design.bounds]
+            evaluate(problem, problem.design.controller(lo), "search")
+        except ArithmeticError:
+            pass
+        c0 = time.process_time()
         r = tune(problem, solver, seed=seed, options=opts)
     ev = r.certificate
     return {"objective": _num(r.objective), "feasible": bool(r.feasible), "tune_status": r.status.value,
