@@ -241,3 +241,25 @@ def test_ctrl_c_keeps_every_finished_job_and_the_same_command_resumes(suite_file
     meta = json.loads((out / "meta.json").read_text())
     assert [x["status"] for x in meta["runs"]] == ["interrupted", "complete"]
     assert meta["runs"][-1]["jobs_stored_before"] == n and meta["runs"][-1]["jobs_run"] == total - n
+
+
+def test_rules_say_why_they_do_not_apply():
+    """An integrating plant (AMIGO P6) has no static gain, so no FOTD model and no AMIGO PI or F-MIGO (said so);
+    the relay experiment still runs on it (a symmetric relay oscillates an integrator with dead time) and its
+    ZN PI is the rule of the measured ultimate point: the describing function puts Ku 8.3 % below the exact one
+    here and Pu 5.2 % above (the relay's square wave is far from a sine through this plant); a wrong rule constant
+    (ZN's 0.45 Ku, Pu / 1.2) is off by far more."""
+    from autotune.analysis.margins import margins
+    from autotune.compare.rules import rule_controllers
+    from autotune.models.parse import parse_tf
+
+    g = parse_tf("exp(-0.3*s)/(s*(0.7*s + 1))")
+    rules = rule_controllers(g)
+    for name in ("amigo_pi", "f_migo"):
+        c, why = rules[name]
+        assert c is None and "no FOTD model: static gain inf" in why
+    zn, why = rules["relay_zn_pi"]
+    m = margins(loop(FOPID(1.0, 0.0, 1.0), g), sensitivity=False)
+    ku, pu = m.gm_abs, 2 * math.pi / m.wpc_rad_s
+    assert why == "" and zn.kp == pytest.approx(0.45 * ku, rel=0.10), (zn.kp / (0.45 * ku))
+    assert zn.kp / zn.ki == pytest.approx(pu / 1.2, rel=0.10), (zn.kp / zn.ki, pu / 1.2)
