@@ -103,7 +103,7 @@ def test_dask_job_errors_soft_timeout_and_lost_worker(cluster, tmp_path):
     assert got["hog"].status == "timeout" and "hard deadline" in got["hog"].error, got["hog"]
     assert runs_of(log, "exit") == 2 and runs_of(log, "hog") == 2
     with distributed.Client(cluster) as client:
-        client.wait_for_workers(2, timeout=60)
+        client.wait_for_workers(2, timeout=180)   # the nanny restarts the killed worker: slow on a loaded machine
 
 
 def test_worker_killed_mid_run_every_row_exactly_once(study, cluster, loky_table):
@@ -137,5 +137,5 @@ def test_worker_killed_mid_run_every_row_exactly_once(study, cluster, loky_table
     with sqlite3.connect(out / "results.sqlite") as c:
         assert c.execute("SELECT COUNT(*), COUNT(DISTINCT key) FROM results").fetchone() == (N_ROWS, N_ROWS)
     with distributed.Client(cluster) as client:  # the nanny replaced the killed worker
-        client.wait_for_workers(2, timeout=60)
+        client.wait_for_workers(2, timeout=180)   # the nanny restarts the killed worker: slow on a loaded machine
         assert killed[0][0] not in client.run(os.getpid).values()
