@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from types import SimpleNamespace
 
 import numpy as np
-from autotune.analysis.lazy_scipy import brentq, minimize_scalar   # scipy.optimize on first use
+from autotune.analysis.lazy_scipy import minimize_scalar   # scipy.optimize on first use
 
 from autotune.analysis.expsum import LOG_W_MAX, positive_log_roots
 from autotune.analysis.few_terms import response_at_few
@@ -36,6 +36,7 @@ from autotune.analysis.frequency import vanishes_within_rounding
 from autotune.analysis.frequency import cell_note, needs_cells
 from autotune.analysis.local_taylor import cell_coefs, cell_phase_crossovers, gain_crossings_log
 from autotune.analysis.delay_margins import MAX_DELAY_GRID, _off_axis_singularities, phase_crossovers_delayed
+from autotune.analysis.delay_margins import refine_sign_changes
 from autotune.analysis.gain_ranges import format_ranges, gain_ranges, stable_or_undecided
 from autotune.analysis.axis_factors import cancel_common_axis_factors, deflate_axis_roots
 from autotune.analysis.notes import format_w
@@ -339,11 +340,11 @@ def _sensitivity_peak_delayed(loop: FractionalTF, grid: np.ndarray) -> tuple[flo
     with np.errstate(all="ignore"):
         dist = np.abs(1.0 + loop.freqresp(grid))
 
-    def slope(w):
+    def slope(w):   # d|1 + L|^2/dw / 2, vectorised
         with np.errstate(all="ignore"):  # a high-degree D overflows its square far above the band
             nv, dv = n.at_jw(w), d.at_jw(w)
             dl = (n.at_jw_dw(w) * dv - nv * d.at_jw_dw(w)) / dv**2
-            return float(np.real(np.conj(1.0 + nv / dv) * dl))
+            return np.real(np.conj(1.0 + nv / dv) * dl)
 
     cands = _limits_abs_one_plus_l(loop)
     finite = np.isfinite(dist)
@@ -362,13 +363,19 @@ def _sensitivity_peak_delayed(loop: FractionalTF, grid: np.ndarray) -> tuple[flo
         dl_abs = np.abs((n.at_jw_dw(wi) * dv - nv * d.at_jw_dw(wi)) / dv**2)
     h = np.maximum(grid[idx] - grid[idx - 1], grid[idx + 1] - grid[idx]) if idx.size else np.empty(0)
     lower = np.where(np.isfinite(dl_abs), dist[idx] - 2.0 * h * dl_abs, -np.inf)
-    for i, lb in zip(idx, lower):
-        if cands and lb > min(cands)[0]:
-            continue
-        a, b, w = grid[i - 1], grid[i + 1], grid[i]
-        if slope(a) < 0 < slope(b):
-            w = brentq(slope, a, b, xtol=1e-15, rtol=8.9e-16)
-        cands.append((float(np.abs(1.0 + loop.freqresp(w))), float(w)))
+    # every minimum whose bracket may hold a value below the best known (the limits and the grid's own minima,
+    # which its refined values do not exceed) is refined, all brackets at once (on the slope's sign change)
+    bound = min([c[0] for c in cands] + ([float(dist[idx].min())] if idx.size else []), default=math.inf)
+    idx = idx[~(lower > bound)]
+    if idx.size:
+        a, b, w = grid[idx - 1], grid[idx + 1], grid[idx].astype(float)
+        sa, sb = slope(a), slope(b)
+        change = (sa < 0) & (sb > 0)
+        if change.any():
+            w[change] = refine_sign_changes(slope, a[change], b[change], np.ones(int(change.sum()), dtype=bool))
+        with np.errstate(all="ignore"):
+            vals = np.abs(1.0 + loop.freqresp(w))
+        cands += [(float(v), float(x)) for v, x in zip(vals, w)]
     return min(cands, default=(math.inf, None))
 
 
