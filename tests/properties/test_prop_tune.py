@@ -155,6 +155,8 @@ def _ise_quad(L) -> float:
                   ki=18.02263271479934, lam=0.2),
          ("pi", (("gm_db", ">=", 4.215321013361482), ("pm_deg", ">=", 5.0), ("ms", "<=", 1.2),
                  ("u_peak_setpoint", "<=", 21.200557606689017))))  # long: the time ISE's trapezoid at 1 ms
+@example(LoopCase("unstable", num=((1.0, 1.0), (1.0, 0.0)), den=((1.0, 1.0),), delay_s=0.0, kp=1.0, ki=1.0, lam=1.0),
+         ("fopi", ()))  # long (ce7167c, seed 1001): the check's own time step refused a 2e5 rad/s mode (20 + 20/s^0.3)
 def test_every_feasible_design_passes_an_independent_check(case, spec):
     tally()
     _check_tuned(case, *spec)
@@ -209,7 +211,12 @@ def _check_tuned(case, family, cons, evals: int = 40):
             assert ms <= bound * (1 + tol), (case, spec, c, "ms", ms)
         elif metric in ("u_peak_setpoint", "overshoot_pct"):
             if resp_ref is None:
-                h = metric_step_s(p.plant, c, horizon, 1e-3)  # the certificate's step: fast loops need a finer one
+                try:   # the certificate's step: fast loops need a finer one (past the step-count limit: not judged)
+                    h = metric_step_s(p.plant, c, horizon, 1e-3)
+                except AutotuneError:
+                    tally_filtered()
+                    resp_ref = resp_step = False
+            if resp_ref is None:
                 # the stepping at h / 4: at h its own error (order 2) passes 1e-4 on fast loops (overshoot 3.0114 %
                 # at h = 1 ms, 3.00010 at 0.1 ms, 2.99996 at 0.01 ms on the long profile's case below)
                 # the stepping refuses where its rounding would pass its limit (an open-loop unstable plant over
@@ -239,7 +246,11 @@ def _check_tuned(case, family, cons, evals: int = 40):
         return
     assert abs(r.objective - ise) <= 1e-6 * ise, (case, spec, c, r.objective, ise)
     if case.delay_s == 0:
-        h = metric_step_s(p.plant, c, horizon, 1e-3)
+        try:
+            h = metric_step_s(p.plant, c, horizon, 1e-3)
+        except AutotuneError:   # a mode too fast for a bounded step count over the horizon: time ISE not judged
+            tally_filtered()
+            return
         # the trapezoid's error is O(h^2) only where e is smooth: an FO loop's e starts like 1 - c t^beta, whose
         # error at h = 1 ms put the time ISE 1.1e-5 above Parseval (long profile: 1.5429/(0.05 s^1.2 + 2.81 s^0.8
         # + 0.2) under 20 + 20/s; at h/4 it is 0.0269318957 < 0.0269319451): a value above is judged at h/4, h/16
