@@ -37,7 +37,17 @@ class Table:
 
     def __init__(self, comparison, rows: list[dict]):
         self.solvers = list(comparison.solvers)
-        self.problems = sorted({(r["plant"], r["specification"], r["family"]) for r in rows})
+        # the problems every run of which is stored (a partial comparison's others would count as failures)
+        want = {s: comparison.repeats_of(s) for s in self.solvers}
+        have: dict = {}
+        for r in rows:
+            if r["solver"] in want:
+                have.setdefault((r["plant"], r["specification"], r["family"]), set()).add((r["solver"], r["repeat"]))
+        need = sum(want.values())
+        self.problems = sorted(p for p, runs in have.items() if len(runs) == need)
+        self.incomplete = sorted(p for p, runs in have.items() if len(runs) < need)
+        keep = set(self.problems)
+        rows = [r for r in rows if (r["plant"], r["specification"], r["family"]) in keep]
         self.repeats = max([comparison.repeats_of(s) for s in self.solvers], default=1)
         P, S, R = len(self.problems), len(self.solvers), self.repeats
         pi = {p: i for i, p in enumerate(self.problems)}
@@ -64,7 +74,7 @@ class Table:
                 kind = str(r.get("error") or "").split(":")[0].strip()
                 self.why[k] = f"job {r.get('status')}" + (f" ({kind})" if kind and r.get("status") == "error" else "")
             elif not r.get("feasible"):
-                self.why[k] = f"certificate: not feasible ({r.get('tune_status')})"
+                self.why[k] = f"not certified feasible ({r.get('tune_status')})"
             else:
                 self.final[k] = _finite(r.get("objective"))
         # a deterministic solver's single run stands for every repeat index (profiles average over run indices);
@@ -79,7 +89,7 @@ class Table:
             gap = profiles.gaps(self.final, self.best)
         self.gap = gap
         local = self.ran & np.isfinite(gap) & (gap > LOCAL_GAP)
-        self.why[local] = "local optimum (certified, > 1e-2 above the best)"
+        self.why[local] = "local optimum"
 
     def histories(self):
         """Each run's (evaluations, best objective) history, as the profiles read it: a run whose design is not
@@ -89,10 +99,9 @@ class Table:
         for k in np.ndindex(P, S, R):
             row = self.rows[k]
             if row is not None and math.isfinite(self.final[k]):
-                h = [(int(e), _finite(f)) for e, f in row.get("history") or [] if f is not None]
-                h.append((int(row.get("evaluations") or 0), self.final[k]))   # the certified end point
-                h.sort()
-                out[k[0]][k[1]][k[2]] = h
+                end = int(row.get("evaluations") or 0)
+                h = sorted((int(e), _finite(f)) for e, f in row.get("history") or [] if f is not None and e < end)
+                out[k[0]][k[1]][k[2]] = h + [(end, self.final[k])]   # the certified end point ends it
         return out
 
     def start_values(self) -> np.ndarray:
@@ -155,7 +164,7 @@ def _group_table(t: Table) -> list[str]:
         for j in range(len(t.solvers)):
             rate = profiles.success_rate(t.final[idx][:, j:j + 1, :], t.best[idx], TAUS[0])[0]
             why = Counter(w for w in t.why[idx][:, j, :][t.real[idx][:, j, :]] if w)
-            cells.append(f"{100 * rate:.0f} %" + (f" ({why.most_common(1)[0][0].split(':')[0]})" if why else ""))
+            cells.append(f"{100 * rate:.0f} %" + (f" ({why.most_common(1)[0][0].split(' (')[0]})" if why else ""))
         lines.append(f"| {g} | {len(idx)} | " + " | ".join(cells) + " |")
     return lines
 
@@ -310,12 +319,20 @@ def write_report(out, comparison, rows: list[dict]) -> Path:
         return out / "report.md"
     t = Table(comparison, rows)
     solved = int(np.sum(~np.isnan(t.best)))
+    if t.incomplete:
+        lines += [f"- Partial: {len(t.problems)} problems have every run stored and are reported; {len(t.incomplete)} "
+                  "more have some (left out until the comparison resumes)."]
+    if not t.problems:
+        lines += ["", "No problem has every run stored yet."]
+        (out / "report.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+        return out / "report.md"
     lines += ["- Targets: a run succeeds at tau when its design is certified feasible and its certified objective "
               "f satisfies f - f_best <= tau |f_best|, f_best the best certified value any run found on the "
               f"problem (the best-known value; {solved} of {len(t.problems)} problems have one). Profiles use "
               "OptiProfiler's convergence test f_k <= f_best + tau (f_0 - f_best) on each run's history of best "
               "feasible objective against evaluations (f_0: the worst first feasible value of the problem's runs); "
-              "a run whose final design fails its certificate never converges.", "",
+              "a run whose final design fails its certificate never converges. A 'local optimum' is a certified run more "
+              "than 1e-2 above the best.", "",
               "## Per solver", ""] + _solver_table(t)
     lines += ["", "## By plant group (success at tau = 1e-2; the most frequent failure in brackets)", ""]
     lines += _group_table(t)
@@ -356,7 +373,10 @@ def write_report(out, comparison, rows: list[dict]) -> Path:
 
 
 def _gap_of(t: Table, r: dict):
-    i = t.problems.index((r["plant"], r["specification"], r["family"]))
+    key = (r["plant"], r["specification"], r["family"])
+    if key not in t.problems:   # a problem not every run of which is stored yet
+        return ""
+    i = t.problems.index(key)
     j = t.solvers.index(r["solver"]) if r["solver"] in t.solvers else None
     if j is None or int(r["repeat"]) >= t.repeats:
         return ""
