@@ -263,3 +263,19 @@ def test_rules_say_why_they_do_not_apply():
     ku, pu = m.gm_abs, 2 * math.pi / m.wpc_rad_s
     assert why == "" and zn.kp == pytest.approx(0.45 * ku, rel=0.10), (zn.kp / (0.45 * ku))
     assert zn.kp / zn.ki == pytest.approx(pu / 1.2, rel=0.10), (zn.kp / zn.ki, pu / 1.2)
+
+
+def test_a_partial_comparison_reports_only_problems_with_every_run(comparison, loky_run, tmp_path):
+    """A run missing (an interrupted comparison) leaves its problem out of the statistics, said so, instead of
+    counting it as a failure of the solver whose run is missing."""
+    from autotune.compare.report import write_report
+
+    _, rows = loky_run
+    partial = [r for r in rows if not (r["plant"] == "lag3" and r["solver"] == "nlopt:LN_COBYLA")]
+    write_report(tmp_path, comparison, partial)
+    text = (tmp_path / "report.md").read_text()
+    assert "Partial: 1 problems have every run stored and are reported; 1 more have some" in text
+    with open(tmp_path / "best_known.csv") as f:
+        assert [row["plant"] for row in csv.DictReader(f)] == ["fotd"]
+    cobyla = next(line for line in text.splitlines() if line.startswith("| nlopt:LN_COBYLA |"))
+    assert cobyla.split("|")[2].strip() == "1" and "100.0 %" in cobyla, cobyla
