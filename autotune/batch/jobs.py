@@ -195,16 +195,12 @@ def run_study(study, out, jobs: int = 1, backend: str = "loky", client=None, sch
     _check_args(jobs, backend, job_timeout_s)
     out = Path(out)
     kind = "dask" if (client is not None or scheduler or backend == "dask") else "loky"
-    store = Store.open(out, study)
-    try:
-        store.lock()
-    except BaseException:
-        store.close()
-        raise
     total = n_jobs_of(study)
+    store = Store.open_locked(out, study, {"backend": kind, "jobs": jobs, "scheduler": scheduler,
+                                           "job_timeout_s": job_timeout_s, "jobs_total": total})
     already = store.count()
-    store.begin_run({"backend": kind, "jobs": jobs, "scheduler": scheduler, "job_timeout_s": job_timeout_s,
-                     "jobs_total": total, "jobs_stored_before": already})
+    store.meta["runs"][-1]["jobs_stored_before"] = already
+    store.save_meta()
     progress = Progress(total, already, quiet)
     t0 = time.monotonic()
     b = None

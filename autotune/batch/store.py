@@ -129,6 +129,19 @@ class Store:
             store.begin_run(info)
         return store
 
+    @classmethod
+    def open_locked(cls, out_dir, study, info: dict) -> "Store":
+        """:meth:`open`, :meth:`lock` (closed again when another process holds the directory) and
+        :meth:`begin_run` with ``info``: how a run starts."""
+        store = cls.open(out_dir, study)
+        try:
+            store.lock()
+        except BaseException:
+            store.close()
+            raise
+        store.begin_run(info)
+        return store
+
     # -- meta.json ---------------------------------------------------------------------------------------
     def begin_run(self, info: dict) -> None:
         run = {"started_utc": utc_now(), "command_line": list(sys.argv), "versions": package_versions(),

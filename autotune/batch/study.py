@@ -22,7 +22,6 @@ import dataclasses
 import hashlib
 import json
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping
@@ -32,7 +31,7 @@ import numpy as np
 from autotune.batch.case import WARM_STARTS
 from autotune.errors import ProblemFileError
 from autotune.io.plant_set_file import half_widths, nominal_value
-from autotune.io.problem_file import _fail, _integer, _number, _table, _unknown, load_problem_dict
+from autotune.io.problem_file import _fail, _integer, _number, _table, _unknown, load_problem_dict, read_toml
 from autotune.models import perturbation
 from autotune.problem import AGGREGATES, FAMILIES, MAX_MEMBERS, PlantSet, Problem
 
@@ -250,25 +249,6 @@ def _strategy(raw, i: int, problem: Problem) -> Strategy:
     return strategy
 
 
-def _read_toml(p: Path, what: str, error=StudyFileError) -> dict:
-    try:
-        text = p.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise error(f"{p}: no such {what}") from None
-    except IsADirectoryError:
-        raise error(f"{p}: is a directory, not a {what}") from None
-    except UnicodeDecodeError as exc:
-        raise error(f"{p}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start})") from None
-    except OSError as exc:
-        raise error(f"{p}: cannot read ({exc.strerror})") from None
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise error(f"{p}: not valid TOML: {exc}") from None
-    except RecursionError:
-        raise error(f"{p}: arrays or inline tables nested too deeply") from None
-
-
 def load_study_dict(data: dict, path: Path) -> Study:
     """Validate a parsed study (``path``: where it lives, for the relative problem path)."""
     _unknown(data, {"schema", "name", "description", "problem", "perturbation", "strategy"}, "")
@@ -281,7 +261,7 @@ def load_study_dict(data: dict, path: Path) -> Study:
         _fail("problem", "missing: the problem file (path relative to the study file)")
     problem_path = (path.parent / data["problem"]).resolve()
     try:
-        pdata = _read_toml(problem_path, "problem file", ProblemFileError)
+        pdata = read_toml(problem_path, "problem file", ProblemFileError)
         problem = load_problem_dict(pdata, str(problem_path))
     except ProblemFileError as exc:
         msg = str(exc)
@@ -365,7 +345,7 @@ def load_study_dict(data: dict, path: Path) -> Study:
 def load_study(path) -> Study:
     """Read a study file; errors (StudyFileError, a ProblemFileError) name the file and the key path."""
     p = Path(path).resolve()
-    data = _read_toml(p, "study file")
+    data = read_toml(p, "study file", StudyFileError)
     try:
         return load_study_dict(data, p)
     except StudyFileError:

@@ -196,19 +196,15 @@ def run_comparison(comparison: Comparison, out, jobs: int = 1, client=None, sche
     if isinstance(jobs, bool) or not isinstance(jobs, int) or not 1 <= jobs <= 1024:
         raise ComparisonError(f"jobs must be an integer in [1, 1024], got {jobs!r}")
     out = Path(out)
-    store = Store.open(out, comparison)
-    try:
-        store.lock()
-    except BaseException:
-        store.close()
-        raise
     runs = comparison.runs()
     keys = {r: comparison.key(r) for r in runs}
+    kind = "dask" if (client is not None or scheduler) else "loky"
+    store = Store.open_locked(out, comparison, {"backend": kind, "jobs": jobs, "scheduler": scheduler,
+                                                "job_timeout_s": job_timeout_s, "jobs_total": len(runs)})
     done = store.keys()
     todo = [r for r in runs if keys[r] not in done]
-    kind = "dask" if (client is not None or scheduler) else "loky"
-    store.begin_run({"backend": kind, "jobs": jobs, "scheduler": scheduler, "job_timeout_s": job_timeout_s,
-                     "jobs_total": len(runs), "jobs_stored_before": len(runs) - len(todo)})
+    store.meta["runs"][-1]["jobs_stored_before"] = len(runs) - len(todo)
+    store.save_meta()
     progress = Progress(len(runs), len(runs) - len(todo), quiet, label="compare-solvers")
     t0 = time.monotonic()
     b = None

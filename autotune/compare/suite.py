@@ -16,13 +16,12 @@ import fnmatch
 import hashlib
 import json
 import re
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 from autotune.errors import ModelError, ProblemFileError
 from autotune.io.problem_file import SCHEMA as PROBLEM_SCHEMA
-from autotune.io.problem_file import load_problem_dict
+from autotune.io.problem_file import load_problem_dict, read_toml
 from autotune.problem import DERIVATIVE_FAMILIES, FAMILIES, PARAMETERS, Problem
 
 SCHEMA = "autotune.suite/1"
@@ -312,23 +311,7 @@ def _check(suite: Suite) -> None:
 def load_suite(path) -> Suite:
     """Read and check a suite file; every error is a :class:`SuiteFileError` naming the file and the key path."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8-sig")  # UTF-8; a leading byte-order mark is dropped
-    except FileNotFoundError:
-        raise SuiteFileError(f"{p}: no such suite file") from None
-    except IsADirectoryError:
-        raise SuiteFileError(f"{p}: is a directory, not a suite file") from None
-    except UnicodeDecodeError as exc:
-        raise SuiteFileError(f"{p}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start}); "
-                             "suite files are UTF-8 TOML") from None
-    except OSError as exc:
-        raise SuiteFileError(f"{p}: cannot read ({exc.strerror})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SuiteFileError(f"{p}: not valid TOML: {exc}") from None
-    except RecursionError:
-        raise SuiteFileError(f"{p}: arrays or inline tables nested too deeply to be a suite file") from None
+    data = read_toml(p, "suite file", SuiteFileError)
     try:
         return suite_from_dict(data, p)
     except SuiteFileError as exc:

@@ -259,26 +259,33 @@ def load_problem_dict(data: dict, source: str = "<dict>") -> Problem:
                    plant_set=plant_set)
 
 
+def read_toml(path, what: str, error=ProblemFileError) -> dict:
+    """The TOML document in ``path`` (UTF-8, a leading byte-order mark dropped); every failure to read or parse it
+    is an ``error`` naming the file and ``what`` it should be (e.g. "problem file")."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise error(f"{p}: no such {what}") from None
+    except IsADirectoryError:
+        raise error(f"{p}: is a directory, not a {what}") from None
+    except UnicodeDecodeError as exc:
+        raise error(f"{p}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start}); "
+                    f"{what}s are UTF-8 TOML") from None
+    except OSError as exc:
+        raise error(f"{p}: cannot read ({exc.strerror})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{p}: not valid TOML: {exc}") from None
+    except RecursionError:  # tomllib recurses once per nesting level: bounded by the stack, then refused
+        raise error(f"{p}: arrays or inline tables nested too deeply to be a {what}") from None
+
+
 def load_problem(path) -> Problem:
     """Read a problem file; errors name the file and the key path."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8-sig")  # UTF-8; a leading byte-order mark is dropped
-    except FileNotFoundError:
-        raise ProblemFileError(f"{p}: no such problem file") from None
-    except IsADirectoryError:
-        raise ProblemFileError(f"{p}: is a directory, not a problem file") from None
-    except UnicodeDecodeError as exc:
-        raise ProblemFileError(f"{p}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start}); "
-                               "problem files are UTF-8 TOML") from None
-    except OSError as exc:
-        raise ProblemFileError(f"{p}: cannot read ({exc.strerror})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ProblemFileError(f"{p}: not valid TOML: {exc}") from None
-    except RecursionError:  # tomllib recurses once per nesting level: bounded by the stack, then refused
-        raise ProblemFileError(f"{p}: arrays or inline tables nested too deeply to be a problem file") from None
+    data = read_toml(p, "problem file")
     try:
         return load_problem_dict(data, str(p))
     except ProblemFileError as exc:
