@@ -419,8 +419,9 @@ def plot_profiles(panels: Sequence[Sequence[dict]], names: Sequence[str], path, 
     for r, row in enumerate(panels):
         for c, p in enumerate(row):
             ax = axes[r][c]
-            for j, name in enumerate(names):
-                line, = ax.step(p["x"], p["mean"][:, j], where="post", label=name, lw=1.2)
+            for j, name in enumerate(names):   # ten colours, then the same ones dashed, dotted ...
+                line, = ax.step(p["x"], p["mean"][:, j], where="post", label=name, lw=1.2,
+                                color=plt.cm.tab10(j % 10), linestyle=("-", "--", ":", "-.")[(j // 10) % 4])
                 if np.any(p["lower"][:, j] != p["upper"][:, j]):
                     ax.fill_between(p["x"], p["lower"][:, j], p["upper"][:, j], step="post", alpha=0.15,
                                     color=line.get_color())
