@@ -5,6 +5,9 @@ locus, so stable points come first) and objective, and start a local solver from
 
 from __future__ import annotations
 
+import dataclasses
+import time
+
 import numpy as np
 
 from autotune.solvers.base import Options, PlainProblem, Solver, SolverResult, Status
@@ -64,8 +67,6 @@ def _start_steps(plain: PlainProblem, u0, options: Options) -> Options:
     given: with designs at gains ~1e-3 of the box, a box-sized step wanders for thousands of evaluations."""
     if options.initial_step is not None:
         return options
-    import dataclasses
-
     step = tuple(float(np.clip(0.3 * u, 1e-4, 0.1)) if n in ("kp", "ki", "kd") else 0.05
                  for n, u in zip(plain.names, np.asarray(u0, dtype=float)))
     return dataclasses.replace(options, initial_step=step)
@@ -84,9 +85,6 @@ class MultiStart(Solver):
 
     def solve(self, problem: PlainProblem, x0, options: Options = Options()) -> SolverResult:
         from autotune.solvers import get_solver
-
-        import dataclasses
-        import time
 
         inner = get_solver({"LN_COBYLA": "nlopt:LN_COBYLA", "SLSQP": "scipy:SLSQP"}[self.local])
         t0 = time.perf_counter()
