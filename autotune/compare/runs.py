@@ -52,11 +52,6 @@ class Run:
     def seed(self) -> int:
         return self.repeat
 
-    @property
-    def problem_id(self) -> str:
-        """The problem a profile counts: (plant, specification, family)."""
-        return f"{self.plant}/{self.specification}/{self.family}"
-
 
 @dataclass(frozen=True)
 class Comparison:
@@ -121,8 +116,7 @@ class Comparison:
              for r in range(self.repeats_of(v))] + ([Run(p.id, s.id, "pi", RULES, 0)] if rules else []))]
 
     def key(self, run: Run) -> str:
-        plant = next(p for p in self.suite.plants if p.id == run.plant)
-        spec = next(s for s in self.suite.specifications if s.id == run.specification)
+        plant, spec = self.suite.plant(run.plant), self.suite.specification(run.specification)
         if run.solver == RULES:   # the rules' controllers do not depend on the box, the solver or a seed
             return content_hash({"autotune": __version__, "kind": "rules", "plant": plant.table,
                                  "objective": spec.objective, "constraints": list(spec.constraints)})
