@@ -219,9 +219,9 @@ def rules_table(t: Table, rule_rows: list[dict], comparison) -> list[dict]:
                "fopi": tuned.get((r["plant"], r["specification"], "fopi"), math.nan)}
         for rule in r.get("rules") or []:
             row[rule["rule"]] = _finite(rule["objective"]) if rule["feasible"] else math.nan
-            row[rule["rule"] + "_any"] = _finite(rule["objective"])   # its ISE whether or not it meets the spec
             row[rule["rule"] + "_ms"] = _finite(rule["ms"])
             row[rule["rule"] + "_why"] = rule.get("why", "")
+            row[rule["rule"] + "_given"] = rule.get("controller") is not None   # the rule gave a controller
         out.append(row)
     return out
 
@@ -243,7 +243,8 @@ def _rules_section(t: Table, rule_rows: list[dict], comparison, out: Path) -> li
              "through the static gain and the exact ultimate point, Ziegler-Nichols PI from a relay experiment, "
              "F-MIGO FO-PI on the same FOTD model; each certified under the same specification. A ratio is of "
              "certified objectives (< 1: the numerator is better); a rule's design that misses the specification "
-             "has no ratio (counted in 'misses').", ""]
+             "(unstable, or a violated constraint) has no ratio (counted in 'misses'); a rule that gives no design "
+             "(no FOTD model, a relay that does not settle) is neither: `rules.csv` says why.", ""]
     for spec in comparison.suite.specifications:
         rows = [r for r in table if r["specification"] == spec.id]
         if not rows:
@@ -258,8 +259,7 @@ def _rules_section(t: Table, rule_rows: list[dict], comparison, out: Path) -> li
             for a, b, _ in _RATIOS:
                 v = [x for x in (_ratio(r, a, b) for r in rs) if math.isfinite(x)]
                 cells.append(f"{np.median(v):.3f} ({len(v)})" if v else "-")
-            miss = [sum(1 for r in rs if math.isfinite(r.get(k + "_any", math.nan))
-                        and not math.isfinite(r.get(k, math.nan))) for k in RULES]
+            miss = [sum(1 for r in rs if r.get(k + "_given") and not math.isfinite(r.get(k, math.nan))) for k in RULES]
             lines.append(f"| {g} | {len(rs)} | " + " | ".join(cells) + " | " + " | ".join(map(str, miss)) + " |")
         ms = next((c["bound"] for c in spec.constraints if c["metric"] == "ms" and c["op"] == "<="), None)
         worse = [r["plant"] for r in rows if math.isfinite(r.get("amigo_pi", math.nan)) and

@@ -9,7 +9,7 @@ certified ISE):
   ``K e^{-Ls}/(Ts + 1)`` fitted through the plant's static gain and its exact ultimate point
   (:func:`autotune.analysis.tuning_rules.fotd_from_ultimate`; the paper fits the step response instead);
 - ``relay_zn_pi``: Ziegler-Nichols PI from a relay experiment on the plant (a symmetric relay +-1, hysteresis 1 % of
-  the expected amplitude, 40 ultimate periods long; describing-function Ku, Pu);
+  the expected amplitude, 40 ultimate periods long, at most RELAY_MAX_S; describing-function Ku, Pu);
 - ``f_migo``: the F-MIGO FO-PI rule (Chen, Bhaskaran & Xue 2008) on the same FOTD model.
 
 A rule without a model (an integrating plant has no static gain: P6; K Ku <= 1; a relay test that does not
@@ -21,6 +21,9 @@ from __future__ import annotations
 import math
 
 RULES = ("amigo_pi", "relay_zn_pi", "f_migo")
+#: the relay experiment's length at most (the relay's stepping takes at most 3e5 steps of 1 ms): a plant too slow
+#: to settle within it is reported as such
+RELAY_MAX_S = 280.0
 
 
 def rule_controllers(plant) -> dict[str, tuple]:
@@ -55,7 +58,7 @@ def rule_controllers(plant) -> dict[str, tuple]:
         ultimate = m.wpc_rad_s is not None and math.isfinite(m.gm_abs) and m.gm_abs > 0
         pu = 2.0 * math.pi / m.wpc_rad_s if ultimate else 10.0
         eps = 0.01 * 4.0 / (math.pi * m.gm_abs) if ultimate else 0.01
-        t_final = min(max(30.0, 40.0 * pu), 1e6)
+        t_final = min(max(30.0, 40.0 * pu), RELAY_MAX_S)
         r = relay_test(plant, RelaySettings(high=1.0, low=-1.0, switch_on=-eps, switch_off=eps,
                                             t_final_s=t_final, output_step_s=t_final / 2e4))
         zn = r.pi_rules.get("ziegler_nichols") if r.converged else None
