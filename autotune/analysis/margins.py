@@ -365,17 +365,20 @@ def _sensitivity_peak_delayed(loop: FractionalTF, grid: np.ndarray) -> tuple[flo
     lower = np.where(np.isfinite(dl_abs), dist[idx] - 2.0 * h * dl_abs, -np.inf)
     # every minimum whose bracket may hold a value below the best known (the limits and the grid's own minima,
     # which its refined values do not exceed) is refined, all brackets at once (on the slope's sign change)
-    bound = min([c[0] for c in cands] + ([float(dist[idx].min())] if idx.size else []), default=math.inf)
-    idx = idx[~(lower > bound)]
-    if idx.size:
-        a, b, w = grid[idx - 1], grid[idx + 1], grid[idx].astype(float)
-        sa, sb = slope(a), slope(b)
-        change = (sa < 0) & (sb > 0)
+    def refine(k):
+        a, b, w = grid[k - 1], grid[k + 1], grid[k].astype(float)
+        change = (slope(a) < 0) & (slope(b) > 0)
         if change.any():
             w[change] = refine_sign_changes(slope, a[change], b[change], np.ones(int(change.sum()), dtype=bool))
         with np.errstate(all="ignore"):
             vals = np.abs(1.0 + loop.freqresp(w))
-        cands += [(float(v), float(x)) for v, x in zip(vals, w)]
+        return [(float(v), float(x)) for v, x in zip(vals, w)]
+
+    if idx.size:   # the deepest first, then the others that may still go below it, together
+        cands += refine(idx[:1])
+        rest = idx[1:][~(lower[1:] > min(cands)[0])]
+        if rest.size:
+            cands += refine(rest)
     return min(cands, default=(math.inf, None))
 
 
