@@ -35,6 +35,17 @@ class BatchInterrupted(KeyboardInterrupt):
     """Ctrl-C during a batch run; the message says what is stored and how to resume."""
 
 
+def interrupted(store: Store, stored: int, total: int, what: str, source: str) -> BatchInterrupted:
+    """End the run in ``store`` as interrupted, close it, print the note saying what is stored and how to resume
+    (``what``: "batch", "comparison"; ``source``: "study", "suite"), and return the exception to raise."""
+    store.end_run(status="interrupted", jobs_stored=stored)
+    store.close()
+    msg = (f"{what} interrupted: {stored} of {total} jobs are stored in {store.out_dir / 'results.sqlite'}; run the "
+           f"same command again (same {source}, same --out) to resume")
+    print(f"autotune: note: {msg}", file=sys.stderr, flush=True)
+    return BatchInterrupted(msg)
+
+
 def _problem_rest(study: Study) -> dict:
     return {k: study.problem_data[k] for k in _PROBLEM_KEYS if k in study.problem_data}
 
@@ -215,13 +226,7 @@ def run_study(study, out, jobs: int = 1, backend: str = "loky", client=None, sch
             b.kill()
             b = None
         progress.close()
-        n = store.count()
-        store.end_run(status="interrupted", jobs_stored=n)
-        store.close()
-        msg = (f"batch interrupted: {n} of {total} jobs are stored in {out / 'results.sqlite'}; run the same "
-               f"command again (same study, same --out) to resume")
-        print(f"autotune: note: {msg}", file=sys.stderr, flush=True)
-        raise BatchInterrupted(msg) from None
+        raise interrupted(store, store.count(), total, "batch", "study") from None
     finally:
         if b is not None:
             b.close()

@@ -13,12 +13,11 @@ new jobs.
 from __future__ import annotations
 
 import math
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from autotune.batch.jobs import BatchInterrupted, __version__
+from autotune.batch.jobs import __version__, interrupted
 from autotune.batch.progress import Progress
 from autotune.batch.runner import Job, Outcome, make_backend
 from autotune.batch.store import Store
@@ -230,13 +229,8 @@ def run_comparison(comparison: Comparison, out, jobs: int = 1, client=None, sche
             b.kill()
             b = None
         progress.close()
-        n = sum(k in store.keys() for k in keys.values())
-        store.end_run(status="interrupted", jobs_stored=n)
-        store.close()
-        msg = (f"comparison interrupted: {n} of {len(runs)} jobs are stored in {out / 'results.sqlite'}; run the "
-               "same command again (same suite, same --out) to resume")
-        print(f"autotune: note: {msg}", file=sys.stderr, flush=True)
-        raise BatchInterrupted(msg) from None
+        stored = store.keys()   # one query, not one per job
+        raise interrupted(store, sum(k in stored for k in keys.values()), len(runs), "comparison", "suite") from None
     finally:
         if b is not None:
             b.close()
