@@ -167,13 +167,15 @@ def test_cli_contract(suite_file, tmp_path, capsys):
     for args, msg in ((["--solvers", "nope:X"], "unknown solver 'nope:X'"),
                       (["--plants", "zz*"], "zz"),
                       (["--repeats", "0"], "argument --repeats"),
-                      (["--families", "pd"], "pd")):
+                      (["--families", "pd"], "pd"),
+                      (["--report-only"], "no stored comparison")):
         try:
             code = main(["compare-solvers", str(suite_file), "--out", str(tmp_path / "bad"), *args])
         except SystemExit as exc:   # argparse's own errors (exit 2, one line)
             code = exc.code
         err = capsys.readouterr().err.strip().splitlines()
         assert code == 2 and len(err) == 1 and err[0].startswith("autotune: error:") and msg in err[0], (args, err)
+        assert not (tmp_path / "bad").exists(), args   # a refused command leaves no run directory behind
 
 
 def test_rules_are_certified_under_the_same_specification_and_the_tuned_pi_is_never_worse(comparison, loky_run):

@@ -251,7 +251,11 @@ def run_comparison(comparison: Comparison, out, jobs: int = 1, client=None, sche
 
 
 def stored_rows(comparison: Comparison, out) -> list[dict]:
-    """The rows of the comparison's jobs already stored in ``out`` (for a report without running)."""
+    """The rows of the comparison's jobs already stored in ``out`` (for a report without running); a directory
+    without a stored comparison is a :class:`ComparisonError` (a report of nothing is not written)."""
+    if not (Path(out) / "results.sqlite").is_file():
+        raise ComparisonError(f"{out}: no stored comparison (no results.sqlite); run the comparison first "
+                              f"(the same command without --report-only)")
     store = Store.open(out, comparison)
     try:
         return [row for row in (store.get(comparison.key(r)) for r in comparison.runs()) if row is not None]
