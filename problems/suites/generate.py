@@ -169,6 +169,10 @@ _FURNACE = ('Podlubny/Petras heating furnace, e.g. C. A. Monje, Y. Q. Chen, B. M
 _PODLUBNY = 'I. Podlubny, "Fractional-order systems and PI^lambda D^mu-controllers", IEEE TAC 44 (1999) 208-214'
 _XUE = ('D. Xue, Y. Q. Chen, D. P. Atherton, "Linear Feedback Control: Analysis and Design with MATLAB", SIAM 2007 '
         "(the FOTF toolbox example)")
+# The FO-FOPDT citation's volume and pages are as recalled, not checked against the paper (no copy here); the
+# authors' fractional-order model structures are confirmed by Tavakoli-Kakhki's Sharif University talk "A four
+# parameter fractional order model structure and its use in control system design". Kept out of the suite's text:
+# that text is part of the suite's content hash, and changing it would orphan the committed run directories.
 _FOFOPDT = ('the FO-FOPDT model class K e^{-Ls}/(T s^a + 1): M. Tavakoli-Kakhki, M. Haeri, M. S. Tavazoei, '
             '"Simple fractional order model structures and their applications in control system design", '
             "European J. Control 16 (2010) 680-694 (also the FOMCON/FOTF model family)")
