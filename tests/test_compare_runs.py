@@ -281,3 +281,28 @@ def test_a_partial_comparison_reports_only_problems_with_every_run(comparison, l
         assert [row["plant"] for row in csv.DictReader(f)] == ["fotd"]
     cobyla = next(line for line in text.splitlines() if line.startswith("| nlopt:LN_COBYLA |"))
     assert cobyla.split("|")[2].strip() == "1" and "100.0 %" in cobyla, cobyla
+
+
+@pytest.mark.parametrize("kp, counted", [(50.0, "worse"), (250.0, "outside")])
+def test_a_rule_better_than_the_tuned_pi_is_a_defect_only_inside_the_box(comparison, loky_run, tmp_path, kp,
+                                                                         counted):
+    """A rule's design outside the box (the AMIGO PI of e^{-s}/(1 + 500 s) has kp = 174 > 100) can beat every
+    tune without a solver failing: the report counts it apart from the tuned PI being worse inside the box."""
+    import copy
+
+    from autotune.compare.report import write_report
+
+    _, rows = loky_run
+    rows = copy.deepcopy(rows)
+    rule = next(x for r in rows if r["solver"] == "rules" and r["plant"] == "fotd" for x in r["rules"]
+                if x["rule"] == "amigo_pi")
+    rule.update(feasible=True, objective=1e-3, why="", controller={**rule["controller"], "kp": kp})
+    write_report(tmp_path, comparison, rows)
+    line = next(x for x in (tmp_path / "report.md").read_text().splitlines() if x.startswith("Tuned PI certified"))
+    if counted == "worse":
+        assert "lies in the box: 1 plants (fotd)" in line and "outside the box" not in line, line
+    else:
+        assert "lies in the box: 0 plants" in line and "outside the box: 1 plants (fotd)" in line, line
+    with open(tmp_path / "rules.csv") as f:
+        got = {r["plant"]: r["amigo_pi_in_box"] for r in csv.DictReader(f)}
+    assert got["fotd"] == str(counted == "worse")

@@ -222,8 +222,17 @@ def rules_table(t: Table, rule_rows: list[dict], comparison) -> list[dict]:
             row[rule["rule"] + "_ms"] = _finite(rule["ms"])
             row[rule["rule"] + "_why"] = rule.get("why", "")
             row[rule["rule"] + "_given"] = rule.get("controller") is not None   # the rule gave a controller
+            row[rule["rule"] + "_in_box"] = _in_box(rule.get("controller"), comparison.suite.controller)
         out.append(row)
     return out
+
+
+def _in_box(controller: dict | None, box: dict) -> bool | None:
+    """Whether a rule's controller lies in the suite's box (None: no controller); a tuned controller cannot
+    leave the box, so a rule's design outside it can beat every tune without any solver failing."""
+    if controller is None:
+        return None
+    return all(lo <= controller.get(name, lo) <= hi for name, (lo, hi) in box.items())
 
 
 def _ratio(row: dict, a: str, b: str) -> float:
@@ -262,14 +271,18 @@ def _rules_section(t: Table, rule_rows: list[dict], comparison, out: Path) -> li
             miss = [sum(1 for r in rs if r.get(k + "_given") and not math.isfinite(r.get(k, math.nan))) for k in RULES]
             lines.append(f"| {g} | {len(rs)} | " + " | ".join(cells) + " | " + " | ".join(map(str, miss)) + " |")
         ms = next((c["bound"] for c in spec.constraints if c["metric"] == "ms" and c["op"] == "<="), None)
-        worse = [r["plant"] for r in rows if math.isfinite(r.get("amigo_pi", math.nan)) and
+        worse = [r for r in rows if math.isfinite(r.get("amigo_pi", math.nan)) and
                  not r["pi"] <= r["amigo_pi"] * (1 + 1e-9)]
+        outside = [r["plant"] for r in worse if r.get("amigo_pi_in_box") is False]
+        worse = [r["plant"] for r in worse if r.get("amigo_pi_in_box") is not False]
         untuned = [r["plant"] for r in rows if not math.isfinite(r["pi"])]
         lines += ["", f"Tuned PI certified on {len(rows) - len(untuned)} of {len(rows)} plants"
                   + (f" (none on {', '.join(untuned[:10])})" if untuned else "")
                   + (f", each meeting Ms <= {ms:g}" if ms is not None else "") + "; worse in the objective than the "
-                  f"AMIGO PI where that PI also meets the specification: {len(worse)} plants"
-                  + (f" ({', '.join(worse[:10])})" if worse else "") + "."]
+                  f"AMIGO PI where that PI also meets the specification and lies in the box: {len(worse)} plants"
+                  + (f" ({', '.join(worse[:10])})" if worse else "")
+                  + (f"; better than every tune because its design lies outside the box: {len(outside)} plants "
+                     f"({', '.join(outside[:10])})" if outside else "") + "."]
         name = f"rules_{spec.id}.png"
         groups = {nm: [_ratio(r, a, b) for r in rows] for a, b, nm in _RATIOS}
         plot_distributions(groups, out / name, "ratio of certified objectives",
@@ -277,7 +290,7 @@ def _rules_section(t: Table, rule_rows: list[dict], comparison, out: Path) -> li
                            log=True)
         lines += ["", f"![ratios]({name})", ""]
     keys = ["plant", "specification", "group", "pi", "fopi"] + [f"{k}{x}" for k in RULES
-                                                                  for x in ("", "_ms", "_why")]
+                                                                  for x in ("", "_ms", "_why", "_in_box")]
     _write_csv(out / "rules.csv", keys, [[r.get(k, "") for k in keys] for r in table])
     lines += ["Per plant: `rules.csv` (a rule's objective is empty where its design misses the specification)."]
     return lines
