@@ -280,10 +280,15 @@ def test_unreadable_files_are_suite_errors(tmp_path, content, expect):
         load_suite(tmp_path)
 
 
-def test_content_hash_ignores_comments_and_layout_but_not_values(tmp_path):
+def test_content_hash_ignores_comments_layout_and_words_but_not_values(tmp_path):
     h = load_suite(_write(tmp_path, GOOD)).content_hash
     reformatted = GOOD.replace("# a tiny suite", "# another comment\n\n").replace("[[plant]]   # first",
                                                                                   "[[plant]]\n# moved")
     assert load_suite(_write(tmp_path, reformatted, "other.toml")).content_hash == h
+    # a corrected title, source, note or specification title defines no other job: the run directory is kept
+    reworded = (GOOD.replace('title = "a tiny suite"', 'title = "a small suite"\nnotes = ["checked"]')
+                .replace('source = "tests"', 'source = "tests, corrected"').replace("min ISE s.t.", "minimise ISE s.t."))
+    assert reworded != GOOD and load_suite(_write(tmp_path, reworded, "reworded.toml")).content_hash == h
+    assert load_suite(_write(tmp_path, GOOD.replace('name = "tiny"', 'name = "tiny2"'))).content_hash != h
     assert load_suite(_write(tmp_path, GOOD.replace("bound = 1.4", "bound = 1.5"))).content_hash != h
     assert load_suite(_write(tmp_path, GOOD.replace('id = "b"', 'id = "c"'))).content_hash != h

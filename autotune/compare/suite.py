@@ -59,8 +59,9 @@ class Specification:
 
 @dataclass(frozen=True)
 class Suite:
-    """A loaded suite. ``content_hash``: sha256 of the canonical JSON of the suite's parsed content (comments and
-    layout do not change it); a :meth:`select`-ed suite keeps the hash of the suite it was selected from."""
+    """A loaded suite. ``content_hash``: sha256 of the canonical JSON of what defines its jobs (name, families,
+    box, specifications, plants; not comments, layout, title, source, notes or specification titles, so correcting
+    a citation keeps a run directory); a :meth:`select`-ed suite keeps the hash of the suite it was selected from."""
 
     name: str
     title: str
@@ -282,10 +283,10 @@ def suite_from_dict(data: dict, path: Path | None = None) -> Suite:
                                  {k: v for k, v in t.items() if k not in ("id", "group")}))
     _unique([q.id for q in plants], "plant")
 
-    content = {"schema": SCHEMA, "name": name, "title": title, "source": source, "notes": list(notes),
-               "families": list(families), "controller": controller,
-               "specification": [{"id": s.id, "title": s.title, "objective": s.objective,
-                                  "constraints": list(s.constraints)} for s in specs],
+    # what defines the jobs, not the words about them: a corrected title, source or note keeps the run directory
+    content = {"schema": SCHEMA, "name": name, "families": list(families), "controller": controller,
+               "specification": [{"id": s.id, "objective": s.objective, "constraints": list(s.constraints)}
+                                 for s in specs],
                "plant": [{"id": q.id, "group": q.group, **q.table} for q in plants]}
     try:
         digest = hashlib.sha256(canonical_json(content).encode()).hexdigest()
