@@ -22,7 +22,7 @@ from autotune.compare.profiles import (
     performance_profile,
     solve_cost,
     success_rate,
-    wall_time_costs,
+    time_costs,
 )
 
 INF = math.inf
@@ -93,10 +93,10 @@ def test_data_profile_by_hand():
     assert g[-1] == 1.0  # largest scaled cost 0.25 * 1.05 < 1: at least 1
 
 
-def test_wall_time_profile():
+def test_time_profile():
     solved = np.array([[True, True], [True, False]])
     seconds = np.array([[2.0, 1.0], [0.5, 0.1]])
-    costs = wall_time_costs(solved, seconds)
+    costs = time_costs(solved, seconds)
     np.testing.assert_array_equal(costs, [[2.0, 1.0], [0.5, INF]])
     _, mean, _, _ = performance_profile(costs, grid=np.array([0.0, 1.0]))
     np.testing.assert_array_equal(mean, [[0.5, 0.5], [1.0, 0.5]])
@@ -291,8 +291,8 @@ def test_other_bad_input():
         solve_cost(HISTORY, 1.0, 0.5, 0.1)  # start below the least merit reached
     with pytest.raises(ValueError, match="history"):
         solve_cost([(3, 1.0), (2, 0.5)], 0.0, 1.0, 0.1)
-    with pytest.raises(ValueError, match="wall_time"):
-        wall_time_costs(np.array([[True]]), np.array([[INF]]))
+    with pytest.raises(ValueError, match="seconds"):
+        time_costs(np.array([[True]]), np.array([[INF]]))
     with pytest.raises(ValueError, match="best"):
         success_rate(np.ones((2, 1, 1)), np.ones(3), 0.1)
     with pytest.raises(ValueError, match="final"):

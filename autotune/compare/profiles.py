@@ -112,21 +112,21 @@ def convergence_costs(histories, f_low, f_start, tau: float) -> np.ndarray:
     return out
 
 
-def wall_time_costs(solved: np.ndarray, wall_time: np.ndarray) -> np.ndarray:
-    """Costs for a performance profile on wall time: the run's total wall time where it solved p, else inf.
+def time_costs(solved: np.ndarray, seconds: np.ndarray) -> np.ndarray:
+    """Costs for a performance profile on time: the run's total time (wall or CPU) where it solved p, else inf.
 
-    ``solved`` are per-run booleans (e.g. ``np.isfinite(convergence_costs(...))``), ``wall_time`` the
-    runs' total wall times (seconds), both of shape (P, S) or (P, S, R).
+    ``solved`` are per-run booleans (e.g. ``np.isfinite(convergence_costs(...))``), ``seconds`` the
+    runs' total times, both of shape (P, S) or (P, S, R).
     """
     ok = np.asarray(solved)
-    t = np.asarray(wall_time, dtype=float)
+    t = np.asarray(seconds, dtype=float)
     if ok.dtype != bool:
         raise ValueError(f"solved must be a boolean array, got dtype {ok.dtype}")
     if ok.shape != t.shape:
-        raise ValueError(f"solved and wall_time must have the same shape, got {ok.shape} and {t.shape}")
+        raise ValueError(f"solved and seconds must have the same shape, got {ok.shape} and {t.shape}")
     if ok.any() and not (np.isfinite(t[ok]).all() and (t[ok] > 0).all()):
-        raise ValueError("wall_time must be finite and > 0 for every run that solved its problem")
-    return _as_psr(np.where(ok, t, np.inf), "wall_time", allow_zero=False).reshape(t.shape)
+        raise ValueError("seconds must be finite and > 0 for every run that solved its problem")
+    return _as_psr(np.where(ok, t, np.inf), "seconds", allow_zero=False).reshape(t.shape)
 
 
 def _fractions(values: np.ndarray, grid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -2,9 +2,9 @@
 
 Per solver: the success rate (a run is a success at tolerance tau when its design is certified feasible and its
 certified objective is within tau, relative, of the best value any run found on that problem), the median and
-worst gap, median evaluations and wall time, and why the other runs failed (the job's status, an infeasible
+worst gap, median evaluations, CPU and wall time, and why the other runs failed (the job's status, an infeasible
 certificate, a local optimum: certified but more than 1e-2 above the best). Dolan-More performance profiles on
-evaluations and on wall time and More-Wild data profiles (:mod:`autotune.compare.profiles`), a breakdown by plant
+evaluations and on CPU time and More-Wild data profiles (:mod:`autotune.compare.profiles`), a breakdown by plant
 group, and the best-known value of every problem.
 """
 
@@ -55,6 +55,7 @@ class Table:
         self.final = np.full((P, S, R), math.nan)       # certified objective of a feasible design, else nan
         self.evals = np.full((P, S, R), math.nan)
         self.wall = np.full((P, S, R), math.nan)
+        self.cpu = np.full((P, S, R), math.nan)         # the tune's CPU time (the profiles' time: see _costs)
         self.ran = np.zeros((P, S, R), dtype=bool)      # a stored job (any status)
         self.why = np.full((P, S, R), "", dtype=object)  # the failure class of a run ("" for a certified run)
         self.rows = np.full((P, S, R), None, dtype=object)
@@ -69,6 +70,7 @@ class Table:
             self.ran[k] = True
             self.rows[k] = r
             self.wall[k] = _finite(r.get("tune_wall_s", r.get("wall_s")))   # the tune's own, after the warm-up
+            self.cpu[k] = _finite(r.get("cpu_s", r.get("tune_wall_s", r.get("wall_s"))))
             self.evals[k] = _finite(r.get("evaluations"))
             if r.get("status") != "ok":   # the job's class of error: "job error (AnalysisError)", "job timeout"
                 kind = str(r.get("error") or "").split(":")[0].strip()
@@ -82,7 +84,7 @@ class Table:
         self.real = self.ran.copy()
         for j, s in enumerate(self.solvers):
             if comparison.repeats_of(s) == 1 and R > 1:
-                for a in (self.final, self.evals, self.wall, self.ran, self.why, self.rows):
+                for a in (self.final, self.evals, self.wall, self.cpu, self.ran, self.why, self.rows):
                     a[:, j, 1:] = a[:, j, :1]
         self.best = profiles.best_known(self.final)
         with np.errstate(invalid="ignore"):
@@ -126,9 +128,12 @@ class Table:
 
 
 def _costs(t: Table, tau: float) -> tuple[np.ndarray, np.ndarray]:
-    """Evaluation costs and wall-time costs (inf: not solved at tau) of every run."""
+    """Evaluation costs and time costs (inf: not solved at tau) of every run. The time is the tune's CPU time:
+    a job is single-threaded (BLAS limited to one thread), so on an idle machine its wall time is its CPU time,
+    and on a shared one the wall time measures the load (rows of a loaded run had wall times up to 14x their
+    CPU times), not the solver; both are in runs.csv."""
     evals = profiles.convergence_costs(t.histories(), t.best, t.start_values(), tau)
-    return evals, profiles.wall_time_costs(np.isfinite(evals), t.wall)
+    return evals, profiles.time_costs(np.isfinite(evals), t.cpu)
 
 
 def _fmt(v, spec: str = ".3g") -> str:
@@ -137,7 +142,7 @@ def _fmt(v, spec: str = ".3g") -> str:
 
 def _solver_table(t: Table) -> list[str]:
     head = ("| solver | runs | " + " | ".join(f"success tau = {tau:.0e}" for tau in TAUS)
-            + " | median gap | worst gap | median evaluations | median wall (s) | failures (why) |")
+            + " | median gap | worst gap | median evaluations | median CPU (s) | median wall (s) | failures (why) |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for j, s in enumerate(t.solvers):
         ran = t.real[:, j, :]
@@ -149,6 +154,7 @@ def _solver_table(t: Table) -> list[str]:
             + f" | {_fmt(float(np.median(g)) if g.size else math.nan, '.2e')} | "
             f"{_fmt(float(np.max(g)) if g.size else math.nan, '.2e')} | "
             f"{_fmt(float(np.nanmedian(t.evals[:, j, :][ran])) if ran.any() else math.nan, '.0f')} | "
+            f"{_fmt(float(np.nanmedian(t.cpu[:, j, :][ran])) if ran.any() else math.nan, '.2f')} | "
             f"{_fmt(float(np.nanmedian(t.wall[:, j, :][ran])) if ran.any() else math.nan, '.2f')} | "
             + ("; ".join(f"{n} {w}" for w, n in why.most_common()) or "none") + " |")
     return lines
@@ -174,10 +180,10 @@ def _plot_profiles(t: Table, path: Path) -> None:
 
     panels = [[], [], []]
     for tau in TAUS:
-        evals, wall = _costs(t, tau)
+        evals, cpu = _costs(t, tau)
         for row, (title, curve, xlabel) in zip(panels, (
                 ("performance profile: evaluations", profiles.performance_profile(evals), "log2 ratio to the best"),
-                ("performance profile: wall time", profiles.performance_profile(wall), "log2 ratio to the best"),
+                ("performance profile: CPU time", profiles.performance_profile(cpu), "log2 ratio to the best"),
                 ("data profile", profiles.data_profile(evals, t.n_vars()), "budget, units of (n + 1) evaluations"))):
             x, mean, lo, hi = curve
             row.append({"x": x, "mean": mean, "lower": lo, "upper": hi, "title": f"{title}, tau = {tau:g}",
@@ -351,7 +357,9 @@ def write_report(out, comparison, rows: list[dict]) -> Path:
     lines += _group_table(t)
     _plot_profiles(t, out / "profiles.png")
     lines += ["", "## Profiles", "", "![performance and data profiles](profiles.png)", "",
-              "Rows: performance profile on evaluations, on wall time, data profile; columns: tau = "
+              "Rows: performance profile on evaluations, on CPU time (each job is single-threaded, so this is its "
+              "wall time on an idle machine; wall times on this shared machine measured its load too), data "
+              "profile; columns: tau = "
               + ", ".join(f"{tau:g}" for tau in TAUS) + ". Bands: min-max over the seeds of stochastic solvers."]
     best_rows = []
     for i, p in enumerate(t.problems):
