@@ -306,3 +306,19 @@ def test_a_rule_better_than_the_tuned_pi_is_a_defect_only_inside_the_box(compari
     with open(tmp_path / "rules.csv") as f:
         got = {r["plant"]: r["amigo_pi_in_box"] for r in csv.DictReader(f)}
     assert got["fotd"] == str(counted == "worse")
+
+
+def test_a_comparison_run_is_bounded_by_evaluations_not_by_the_tuners_clock(comparison, monkeypatch):
+    """The tuner's default wall-clock limit stands in for a loaded machine here (shrunk to 1 ns): a comparison's
+    run must still spend its evaluation budget, not stop at 'max_time' (a result that depends on the load)."""
+    import dataclasses
+
+    import autotune.tune
+    from autotune.compare.runs import compare_job
+
+    real = autotune.tune.default_options
+    monkeypatch.setattr(autotune.tune, "default_options",
+                        lambda problem, seed=0: dataclasses.replace(real(problem, seed), max_time_s=1e-9))
+    problem = comparison.suite.problem("lag3", "ise-ms1.4", "pi")
+    row = compare_job(problem, "nlopt:LN_COBYLA", 0, 300)
+    assert row["tune_status"] == "success" and row["feasible"] and row["evaluations"] > 10, row["tune_status"]

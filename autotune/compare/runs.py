@@ -126,6 +126,10 @@ class Comparison:
 
 
 # ------------------------------------------------------------------------------------------- worker side
+#: the tune's own wall-clock limit in a comparison: none that binds (the job's timeout ends a run that hangs)
+NO_TIME_LIMIT_S = 1e6
+
+
 def compare_job(problem, solver: str, seed: int, budget_evals: int | None) -> dict:
     """One certified tune and what a comparison reads of it (an exception is the job's ``error`` outcome)."""
     import dataclasses
@@ -135,7 +139,9 @@ def compare_job(problem, solver: str, seed: int, budget_evals: int | None) -> di
     from autotune.solvers import get_solver
     from autotune.tune import default_options, tune
 
-    opts = default_options(problem, seed)
+    # the budget is evaluations only: the tuner's wall-clock limit (60 s) made a run's result depend on the
+    # machine's load (a loaded run stopped FO-PI tunes at 4-10 s of CPU, 'max_time'); the job timeout bounds it
+    opts = dataclasses.replace(default_options(problem, seed), max_time_s=NO_TIME_LIMIT_S)
     if budget_evals is not None:
         opts = dataclasses.replace(opts, max_evals=budget_evals)
     with warnings.catch_warnings():
