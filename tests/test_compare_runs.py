@@ -205,9 +205,11 @@ def test_rules_are_certified_under_the_same_specification_and_the_tuned_pi_is_ne
         assert len(list(csv.DictReader(f))) == 2
 
 
-def test_ctrl_c_keeps_every_finished_job_and_the_same_command_resumes(suite_file, tmp_path):
-    """SIGINT to a running ``autotune compare-solvers`` after its first stored job: exit 130 with the note naming
-    what is stored and how to resume; the same command then runs only the jobs not stored."""
+@pytest.mark.parametrize("sig, code", [("SIGINT", 130), ("SIGTERM", 143)])
+def test_ctrl_c_or_sigterm_keeps_every_finished_job_and_the_same_command_resumes(suite_file, tmp_path, sig, code):
+    """SIGINT (Ctrl-C) or SIGTERM (``kill``, a cluster scheduler) to a running ``autotune compare-solvers`` after its
+    first stored job: exit 130 / 143 with the note naming what is stored and how to resume, the run recorded as
+    interrupted; the same command then runs only the jobs not stored."""
     import os
     import signal
     import sqlite3
@@ -232,11 +234,11 @@ def test_ctrl_c_keeps_every_finished_job_and_the_same_command_resumes(suite_file
     while stored() == 0 and p.poll() is None and time.monotonic() - t0 < 120:
         time.sleep(0.2)
     assert p.poll() is None, p.communicate()[1][-2000:]
-    p.send_signal(signal.SIGINT)
+    p.send_signal(getattr(signal, sig))
     _, err = p.communicate(timeout=60)
     n = stored()
     total = 2 * (2 * 2 + 1)   # 2 plants x (2 families x 2 solvers + rules)
-    assert p.returncode == 130 and 1 <= n < total, (p.returncode, n, err)
+    assert p.returncode == code and 1 <= n < total, (p.returncode, n, err)
     assert f"{n} of {total} jobs are stored" in err and "run the same command again" in err, err
     r = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, MPLBACKEND="Agg"), timeout=600)
     assert r.returncode == 0 and f"{total} of {total} jobs stored" in r.stdout, (r.stdout, r.stderr)

@@ -18,6 +18,9 @@ The contract (every subcommand):
   set ``AUTOTUNE_DEBUG=1`` for the traceback. A plain ``ValueError`` from numpy/scipy is
   such an internal error, not an input error: input checks raise typed errors.
 
+- **exit 130 / 143**: interrupted by Ctrl-C (SIGINT) / SIGTERM (``kill PID``, a cluster scheduler's end of the
+  allocation): both end the same way, a batch or comparison keeping every finished job and saying how to resume.
+
 Never a traceback on stderr without ``AUTOTUNE_DEBUG``.
 """
 
@@ -25,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 import warnings
 
@@ -171,9 +175,29 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the process is (as SIGINT raises KeyboardInterrupt), so it ends a run the same way."""
+
+
+def _terminate(signum, frame):
+    raise Terminated(f"signal {signum}")
+
+
 def main(argv=None) -> int:
     """Run one subcommand under the contract of the module docstring; returns the exit code."""
     args = build_parser().parse_args(argv)
+    try:
+        previous = signal.signal(signal.SIGTERM, _terminate)
+    except ValueError:   # not the main thread (an embedding application): its own handlers stay
+        previous = None
+    try:
+        return _run(args)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _run(args) -> int:
     debug = bool(os.environ.get("AUTOTUNE_DEBUG"))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -192,9 +216,10 @@ def main(argv=None) -> int:
             where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
             print(f"autotune: error: {where}{exc.strerror or one_line(exc)}", file=sys.stderr)
             return EXIT_INPUT
-        except KeyboardInterrupt:
-            print("autotune: error: interrupted", file=sys.stderr)
-            return 130
+        except KeyboardInterrupt as exc:
+            term = isinstance(exc, Terminated) or isinstance(exc.__context__, Terminated)
+            print(f"autotune: error: {'terminated (SIGTERM)' if term else 'interrupted'}", file=sys.stderr)
+            return 143 if term else 130
         except (Exception, RecursionError, MemoryError) as exc:  # noqa: BLE001 - a bug: one line, never a traceback
             if debug:
                 raise
