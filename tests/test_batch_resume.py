@@ -19,6 +19,7 @@ import pytest
 
 from autotune.batch import run_study
 from tests.study_files import short_seed_problem
+from tests.subprocesses import default_sigint
 
 ROOT = Path(__file__).resolve().parents[1]
 N_CASES = 14  # + the nominal case: 30 jobs, so 5 kills never reach the end even on a fast machine
@@ -78,7 +79,7 @@ def _rows(out: Path) -> int:
 def _start(study_dir: Path, out: Path) -> subprocess.Popen:
     env = dict(os.environ, MPLBACKEND="Agg")
     return subprocess.Popen([sys.executable, "-c", SCRIPT, str(study_dir / "s.toml"), str(out)], cwd=ROOT, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint)
 
 
 def _same_table(got: pd.DataFrame, want: pd.DataFrame):

@@ -18,6 +18,7 @@ from autotune.compare.runs import Comparison, ComparisonError, run_comparison
 from autotune.compare.suite import load_suite
 from autotune.evaluation import evaluate
 from autotune.models.controllers import FOPID, loop
+from tests.subprocesses import default_sigint
 
 SUITE = """schema = "autotune.suite/1"
 name = "tiny"
@@ -221,7 +222,7 @@ def test_ctrl_c_or_sigterm_keeps_every_finished_job_and_the_same_command_resumes
     cmd = [sys.executable, "-m", "autotune.cli", "compare-solvers", str(suite_file), "--out", str(out),
            "--solvers", "nlopt:LN_COBYLA,scipy:SLSQP", "--families", "pi,fopi", "--quiet"]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         env=dict(os.environ, MPLBACKEND="Agg"))
+                         env=dict(os.environ, MPLBACKEND="Agg"), preexec_fn=default_sigint)
 
     def stored() -> int:
         try:
