@@ -203,7 +203,12 @@ def test_rules_are_certified_under_the_same_specification_and_the_tuned_pi_is_ne
     text = (out / "report.md").read_text()
     assert "Controllers against tuning rules" in text and (out / "rules_ise-ms1.4.png").is_file()
     with open(out / "rules.csv") as f:
-        assert len(list(csv.DictReader(f))) == 2
+        table = list(csv.DictReader(f))
+    assert len(table) == 2
+    for row in table:   # the tuned PI's achieved Ms is its certified run's, and meets the specification
+        assert float(row["pi_ms"]) == pytest.approx(cobyla[row["plant"]]["ms"], rel=1e-12)
+        assert float(row["pi_ms"]) <= 1.4 + 1e-9
+    assert "Achieved Ms (certified" in text and "| group | tuned PI | tuned FO-PI | AMIGO PI |" in text
 
 
 @pytest.mark.parametrize("sig, code", [("SIGINT", 130), ("SIGTERM", 143)])

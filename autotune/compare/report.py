@@ -205,11 +205,16 @@ _RATIOS = (("amigo_pi", "pi", "AMIGO PI / tuned PI"), ("relay_zn_pi", "pi", "rel
 
 
 def _tuned(t: Table, solver: str | None) -> dict:
-    """(plant, spec, family) -> the tuned controller's certified objective (nan when none)."""
+    """(plant, spec, family) -> the tuned controller's certified objective and Ms (nan when none; the Ms only of
+    ``solver``'s run, not of a best-known value)."""
     out = {}
     j = t.solvers.index(solver) if solver in t.solvers else None
     for i, p in enumerate(t.problems):
-        out[p] = float(t.final[i, j, 0]) if j is not None else float(t.best[i])
+        if j is None:
+            out[p] = (float(t.best[i]), math.nan)
+            continue
+        f = float(t.final[i, j, 0])
+        out[p] = (f, _finite((t.rows[i, j, 0] or {}).get("ms")) if math.isfinite(f) else math.nan)
     return out
 
 
@@ -220,9 +225,9 @@ def rules_table(t: Table, rule_rows: list[dict], comparison) -> list[dict]:
     groups = {p.id: p.group for p in comparison.suite.plants}
     out = []
     for r in rule_rows:
-        row = {"plant": r["plant"], "specification": r["specification"], "group": groups.get(r["plant"], "?"),
-               "pi": tuned.get((r["plant"], r["specification"], "pi"), math.nan),
-               "fopi": tuned.get((r["plant"], r["specification"], "fopi"), math.nan)}
+        row = {"plant": r["plant"], "specification": r["specification"], "group": groups.get(r["plant"], "?")}
+        for fam in ("pi", "fopi"):
+            row[fam], row[fam + "_ms"] = tuned.get((r["plant"], r["specification"], fam), (math.nan, math.nan))
         for rule in r.get("rules") or []:
             row[rule["rule"]] = _finite(rule["objective"]) if rule["feasible"] else math.nan
             row[rule["rule"] + "_ms"] = _finite(rule["ms"])
@@ -239,6 +244,22 @@ def _in_box(controller: dict | None, box: dict) -> bool | None:
     if controller is None:
         return None
     return all(lo <= controller.get(name, lo) <= hi for name, (lo, hi) in box.items())
+
+
+_MS_COLUMNS = (("pi", "tuned PI"), ("fopi", "tuned FO-PI"), ("amigo_pi", "AMIGO PI"), ("relay_zn_pi", "relay-ZN PI"),
+               ("f_migo", "F-MIGO FO-PI"))
+
+
+def _ms_cell(rows: list[dict], key: str) -> str:
+    """Median [max] of the achieved Ms of one controller over ``rows``; designs without a finite Ms (an unstable
+    loop, or a rule that gave no design) are counted apart."""
+    tuned = key in ("pi", "fopi")   # a tuned design is there when certified; a rule's when the rule gave one
+    given = [r for r in rows if (math.isfinite(r.get(key, math.nan)) if tuned else r.get(key + "_given"))]
+    ms = np.array([r.get(key + "_ms", math.nan) for r in given], dtype=float)   # nan: unstable (no Ms)
+    ok = ms[np.isfinite(ms) & (ms > 0)]
+    text = f"{np.median(ok):.3g} [{np.max(ok):.3g}]" if ok.size else "-"
+    bad = len(given) - ok.size
+    return text + (f", {bad} unstable" if bad else "")
 
 
 def _ratio(row: dict, a: str, b: str) -> float:
@@ -276,6 +297,13 @@ def _rules_section(t: Table, rule_rows: list[dict], comparison, out: Path) -> li
                 cells.append(f"{np.median(v):.3f} ({len(v)})" if v else "-")
             miss = [sum(1 for r in rs if r.get(k + "_given") and not math.isfinite(r.get(k, math.nan))) for k in RULES]
             lines.append(f"| {g} | {len(rs)} | " + " | ".join(cells) + " | " + " | ".join(map(str, miss)) + " |")
+        lines += ["", "Achieved Ms (certified; median, max in brackets, over the plants where the design is "
+                  "stable; 'unstable' counts the others):", "",
+                  "| group | " + " | ".join(name for _, name in _MS_COLUMNS) + " |",
+                  "|---|" + "---|" * len(_MS_COLUMNS)]
+        for g in sorted({r["group"] for r in rows}):
+            rs = [r for r in rows if r["group"] == g]
+            lines.append(f"| {g} | " + " | ".join(_ms_cell(rs, k) for k, _ in _MS_COLUMNS) + " |")
         ms = next((c["bound"] for c in spec.constraints if c["metric"] == "ms" and c["op"] == "<="), None)
         worse = [r for r in rows if math.isfinite(r.get("amigo_pi", math.nan)) and
                  not r["pi"] <= r["amigo_pi"] * (1 + 1e-9)]
@@ -295,7 +323,7 @@ def _rules_section(t: Table, rule_rows: list[dict], comparison, out: Path) -> li
                            f"{spec.id}: rules and FO-PI against the tuned PI (and F-MIGO against the tuned FO-PI)",
                            log=True)
         lines += ["", f"![ratios]({name})", ""]
-    keys = ["plant", "specification", "group", "pi", "fopi"] + [f"{k}{x}" for k in RULES
+    keys = ["plant", "specification", "group", "pi", "pi_ms", "fopi", "fopi_ms"] + [f"{k}{x}" for k in RULES
                                                                   for x in ("", "_ms", "_why", "_in_box")]
     _write_csv(out / "rules.csv", keys, [[r.get(k, "") for k in keys] for r in table])
     lines += ["Per plant: `rules.csv` (a rule's objective is empty where its design misses the specification)."]
