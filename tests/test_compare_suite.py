@@ -292,3 +292,16 @@ def test_content_hash_ignores_comments_layout_and_words_but_not_values(tmp_path)
     assert load_suite(_write(tmp_path, GOOD.replace('name = "tiny"', 'name = "tiny2"'))).content_hash != h
     assert load_suite(_write(tmp_path, GOOD.replace("bound = 1.4", "bound = 1.5"))).content_hash != h
     assert load_suite(_write(tmp_path, GOOD.replace('id = "b"', 'id = "c"'))).content_hash != h
+
+
+def test_the_committed_comparison_directories_resume_with_this_code():
+    """Each committed run directory of results/solver_comparison/ names the suite hash this code computes for its
+    suite file (else `make compare` from a clean checkout refuses it: 'holds the results of another study')."""
+    import json
+
+    dirs = sorted((ROOT / "results" / "solver_comparison").glob("*/meta.json"))
+    assert dirs, "no committed comparison"
+    for meta_path in dirs:
+        meta = json.loads(meta_path.read_text())
+        suite = load_suite(ROOT / meta["study_path"])
+        assert meta["study_hash"] == suite.content_hash, meta_path
