@@ -196,3 +196,29 @@ def test_invalid_perturbed_order_is_refused(tmp_path):
     with pytest.raises(StudyFileError, match=r"perturbation\.relative\.delay_s: delay_s is 0"):
         load_study(write(tmp_path, '[perturbation]\nsampling = "corners"\n[perturbation.relative]\ndelay_s = 0.1\n'
                          + STRATS.format()))
+
+
+def test_descriptions_change_neither_the_study_hash_nor_a_job_key(tmp_path):
+    """Correcting free text (the study's description, the problem's name and description, the plant's
+    description) keeps the run directory and every stored job; a number changes both."""
+    from autotune.batch.jobs import case_key, nominal_key
+
+    def study(problem_text: str, extra: str = "", name: str = "s.toml"):
+        (tmp_path / f"p_{name}").write_text(problem_text)
+        return load_study(write(tmp_path, extra + LHS.format(n=3, seed=7) + STRATS.format(), problem=f"p_{name}",
+                                name=name))
+
+    def keys(s):
+        return [s.content_hash] + [nominal_key(s, g) for g in s.strategies] + [
+            case_key(s, c, g) for c in s.cases for g in s.strategies]
+
+    base = TABLE1.read_text()
+    reworded = (base.replace('name = "dc-motor-table1"', 'name = "renamed"')
+                .replace("FO-PI speed control", "FO-PI^lam speed control")
+                .replace("[plant.dc_motor]", '[plant]\ndescription = "the seed motor"\n[plant.dc_motor]'))
+    assert reworded.count("renamed") == 1 and "the seed motor" in reworded
+    a = study(base)
+    b = study(reworded, 'description = "corrected"\n', "b.toml")
+    c = study(base.replace("R = 6.0", "R = 6.5"), name="c.toml")
+    assert keys(a) == keys(b)
+    assert a.content_hash != c.content_hash and not set(keys(a)[1:]) & set(keys(c)[1:])

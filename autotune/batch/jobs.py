@@ -20,7 +20,7 @@ from autotune.batch.case import held_design
 from autotune.batch.progress import Progress
 from autotune.batch.runner import Job, Outcome, make_backend
 from autotune.batch.store import Store
-from autotune.batch.study import Case, Strategy, Study, content_hash, load_study
+from autotune.batch.study import Case, Strategy, Study, content_hash, load_study, without_words
 
 try:  # the package's version is part of every job key (autotune/__init__ is the top layer: not imported)
     from importlib.metadata import version as _version
@@ -46,12 +46,17 @@ def interrupted(store: Store, stored: int, total: int, what: str, source: str) -
     return BatchInterrupted(msg)
 
 
+def _key_plant(plant: dict) -> dict:
+    """The plant table as a job key takes it: without its description (see :func:`study.without_words`)."""
+    return without_words({"plant": plant})["plant"]
+
+
 def _problem_rest(study: Study) -> dict:
     return {k: study.problem_data[k] for k in _PROBLEM_KEYS if k in study.problem_data}
 
 
 def nominal_key(study: Study, strategy: Strategy) -> str:
-    return content_hash({"autotune": __version__, "kind": "nominal", "plant": study.problem_data["plant"],
+    return content_hash({"autotune": __version__, "kind": "nominal", "plant": _key_plant(study.problem_data["plant"]),
                          "problem": _problem_rest(study), "strategy": strategy.content()})
 
 
@@ -59,7 +64,7 @@ def robust_key(study: Study, strategy: Strategy) -> str:
     """The key of a ``robust`` strategy's tune: the base plant table and every case's perturbed values (what
     makes the plant set), the rest of the problem, the strategy."""
     cases = [[c.case_id, dict(c.values)] for c in sorted(study.cases, key=lambda c: c.case_id)]
-    return content_hash({"autotune": __version__, "kind": "robust", "plant": study.problem_data["plant"],
+    return content_hash({"autotune": __version__, "kind": "robust", "plant": _key_plant(study.problem_data["plant"]),
                          "cases": cases, "problem": _problem_rest(study), "strategy": strategy.content()})
 
 
@@ -73,7 +78,7 @@ def case_key(study: Study, case: Case, strategy: Strategy, dep: str | None = Non
     """``dep``: the strategy's :func:`design_key` when already computed (a robust key reads every case)."""
     dep = design_key(study, strategy) if dep is None else dep
     return content_hash({"autotune": __version__, "kind": "case", "case_id": case.case_id,
-                         "plant": study.plant_data_for(case), "problem": _problem_rest(study),
+                         "plant": _key_plant(study.plant_data_for(case)), "problem": _problem_rest(study),
                          "strategy": strategy.content(), "nominal": dep})
 
 

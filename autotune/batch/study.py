@@ -54,6 +54,16 @@ def canonical_json(obj) -> str:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False, ensure_ascii=True)
 
 
+def without_words(data: dict) -> dict:
+    """A problem or study table without its free text (``name``, ``description``, the plant's ``description``):
+    what its hashes and job keys are taken of, so correcting a description neither orphans a run directory nor
+    re-runs its jobs."""
+    out = {k: v for k, v in data.items() if k not in ("name", "description")}
+    if isinstance(out.get("plant"), dict):
+        out["plant"] = {k: v for k, v in out["plant"].items() if k != "description"}
+    return out
+
+
 def content_hash(*parts) -> str:
     h = hashlib.sha256()
     for p in parts:
@@ -330,10 +340,10 @@ def load_study_dict(data: dict, path: Path) -> Study:
             _fail(f"strategy[{i}].name", f"{s.name!r} is used twice (names are the table's strategy column)")
         seen.add(s.name)
 
-    study_content = {k: v for k, v in data.items() if k != "problem"}
-    problem_hash = content_hash(pdata)
+    study_content = {k: v for k, v in data.items() if k not in ("problem", "description")}
+    problem_hash = content_hash(without_words(pdata))
     study = Study(name, path, problem_path, problem, tuple(params), tuple(cases), tuple(strategies),
-                  content_hash(study_content, pdata), problem_hash, kind, seed if kind in ("latin_hypercube",
+                  content_hash(study_content, without_words(pdata)), problem_hash, kind, seed if kind in ("latin_hypercube",
                                                                                          "monte_carlo") else None,
                   pdata)
     # every perturbed plant is valid (an order that crosses another, a proper plant made improper ...)
