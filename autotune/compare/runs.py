@@ -21,7 +21,7 @@ from autotune.batch.jobs import __version__, interrupted
 from autotune.batch.progress import Progress
 from autotune.batch.runner import Job, Outcome, make_backend
 from autotune.batch.store import Store
-from autotune.batch.study import content_hash
+from autotune.batch.study import content_hash, without_words
 from autotune.compare import DEFAULT_JOB_TIMEOUT_S, DEFAULT_REPEATS
 from autotune.compare.rules import rules_job
 from autotune.compare.suite import Suite
@@ -116,10 +116,11 @@ class Comparison:
 
     def key(self, run: Run) -> str:
         plant, spec = self.suite.plant(run.plant), self.suite.specification(run.specification)
+        table = without_words({"plant": plant.table})["plant"]   # a plant's description is no part of its jobs
         if run.solver == RULES:   # the rules' controllers do not depend on the box, the solver or a seed
-            return content_hash({"autotune": __version__, "kind": "rules", "plant": plant.table,
+            return content_hash({"autotune": __version__, "kind": "rules", "plant": table,
                                  "objective": spec.objective, "constraints": list(spec.constraints)})
-        return content_hash({"autotune": __version__, "kind": "compare", "plant": plant.table,
+        return content_hash({"autotune": __version__, "kind": "compare", "plant": table,
                              "objective": spec.objective, "constraints": list(spec.constraints),
                              "controller": self.suite.controller, "family": run.family, "solver": run.solver,
                              "seed": run.seed, "budget_evals": self.budget_evals})
