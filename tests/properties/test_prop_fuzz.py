@@ -1,20 +1,24 @@
-"""Fuzzing the readers: the plant-expression parser and the problem-file loader.
+"""Fuzzing the readers: the plant-expression parser and the problem-file, study-file and suite-file loaders.
 
 Only typed errors (``autotune.errors.AutotuneError``), no other exception, no hang: each example
 runs under a 5 s wall-time limit and a 1 GB address-space limit (``tests.properties.limited``).
 Inputs: random text over the grammar's alphabet and over all of unicode, and grammar-aware
-near-valid inputs (valid expressions / problem files, then mutated: characters deleted,
+near-valid inputs (valid expressions / problem, study and suite files, then mutated: characters deleted,
 inserted, replaced, substrings duplicated; keys dropped, values retyped, numbers made hostile).
-CI: 3000 inputs per test; long: 100,000.
+CI: 3000 inputs per test (random text: 300); long: 100,000 (random text of a study or suite: 10,000).
 """
 
 from __future__ import annotations
 
+import copy
 import math
+from pathlib import Path
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from autotune.batch import load_study
+from autotune.compare.suite import load_suite
 from autotune.errors import AutotuneError
 from autotune.io.problem_file import load_problem
 from autotune.models import FractionalTF
@@ -136,6 +140,33 @@ any_value = st.one_of(hostile_numbers, st.text(max_size=10), st.booleans(), st.l
                       st.just({}), st.just([[1, 0]]), st.just([]))
 
 
+def _mutate(draw, doc: dict) -> dict:
+    """Structural mutations of a parsed document: drop keys, retype values, add unknown keys, at any depth
+    (into arrays of tables too)."""
+    for _ in range(draw(st.integers(0, 4))):
+        node = parent = doc
+        while draw(st.booleans()):
+            if isinstance(node, dict) and node:
+                key = draw(st.sampled_from(sorted(node)))
+            elif isinstance(node, list) and node and isinstance(node[0], dict):
+                key = draw(st.integers(0, len(node) - 1))
+            else:
+                break
+            parent, node = node, node[key]
+        target = node if isinstance(node, dict) else (parent if isinstance(parent, dict) else doc)
+        if not isinstance(target, dict) or not target:
+            continue
+        key = draw(st.sampled_from(sorted(target)))
+        op = draw(st.sampled_from(["drop", "retype", "unknown"]))
+        if op == "drop":
+            del target[key]
+        elif op == "retype":
+            target[key] = draw(any_value)
+        else:
+            target[draw(st.text("abcxyz_", min_size=1, max_size=6))] = draw(any_value)
+    return doc
+
+
 @st.composite
 def problem_docs(draw):
     plant_form = draw(st.sampled_from(["terms", "expr", "dc_motor"]))
@@ -159,26 +190,7 @@ def problem_docs(draw):
         doc["evaluation"] = {"horizon_s": draw(st.floats(1, 100))}
     if draw(st.booleans()):
         doc["relay"] = {"high": 1.0, "low": 0.0, "switch_on": 0.3, "switch_off": 0.7}
-    # structural mutations: drop keys, retype values, add unknown keys, at any depth
-    for _ in range(draw(st.integers(0, 4))):
-        path = [doc]
-        node = doc
-        while isinstance(node, dict) and node and draw(st.booleans()):
-            key = draw(st.sampled_from(sorted(node)))
-            path.append(key)
-            parent, node = node, node[key]
-        target = node if isinstance(node, dict) else (parent if len(path) > 1 else doc)
-        if not isinstance(target, dict) or not target:
-            continue
-        key = draw(st.sampled_from(sorted(target)))
-        op = draw(st.sampled_from(["drop", "retype", "unknown"]))
-        if op == "drop":
-            del target[key]
-        elif op == "retype":
-            target[key] = draw(any_value)
-        else:
-            target[draw(st.text("abcxyz_", min_size=1, max_size=6))] = draw(any_value)
-    return doc
+    return _mutate(draw, doc)
 
 
 @st.composite
@@ -225,3 +237,111 @@ def test_fuzz_problem_loader_raw_bytes(tmp_path_factory, data):
             load_problem(path)
         except AutotuneError as exc:
             assert "fuzz_bytes.toml" in str(exc), str(exc)
+
+
+# ------------------------------------------------------------------------------------------ study files
+ROOT = Path(__file__).resolve().parents[2]
+#: a valid study of up to MAX_CASES (100,000) cases checks every perturbed plant as it loads (~0.6 ms a case:
+#: ~60 s at the limit), so the study fuzzers allow that; a hang is still caught
+STUDY_TIME_S = 180.0
+
+
+@st.composite
+def study_docs(draw):
+    sampling = draw(st.sampled_from(["latin_hypercube", "monte_carlo", "grid", "corners", "list"]))
+    pert = {"sampling": sampling, "seed": draw(st.integers(0, 5)), "include_nominal": draw(st.booleans())}
+    if sampling == "list":
+        pert["cases"] = [{"J": draw(st.floats(0.5, 2)), "R": 1.1}, {"K": 0.9}]
+    else:
+        pert["relative"] = {"J": 0.2, "R": draw(st.floats(0, 0.5)), "L": 0.1}
+        if sampling in ("latin_hypercube", "monte_carlo"):
+            pert["cases"] = draw(st.integers(1, 6))
+        if sampling == "grid":
+            pert["levels"] = draw(st.integers(2, 3))
+    strategies = [{"name": "pi", "tune": {"family": "pi"}}, {"name": "f", "fixed": {"kp": 2.0, "ki": 1.0}},
+                  {"name": "relay", "relay": {"rule": "ziegler_nichols"}},
+                  {"name": "rob", "robust": {"family": "fopi", "aggregate": "worst"}},
+                  {"name": "nom", "nominal": {"family": "fopi"}}]
+    doc = {"schema": "autotune.study/1", "name": "fuzz", "problem": str(ROOT / "problems" / "dc_motor_table1.toml"),
+           "perturbation": pert,
+           "strategy": draw(st.lists(st.sampled_from(strategies), min_size=1, max_size=3, unique_by=lambda d: d["name"]))}
+    return _mutate(draw, copy.deepcopy(doc))
+
+
+@st.composite
+def study_texts(draw):
+    text = to_toml(draw(study_docs()))
+    if draw(st.booleans()):
+        text = draw(mutated(st.just(text)))
+    return text
+
+
+def _load_study(tmp_path_factory, text: str):
+    path = tmp_path_factory.getbasetemp() / "fuzz_study.toml"
+    path.write_text(text, encoding="utf-8", errors="surrogatepass")
+    with limited(STUDY_TIME_S, MEMORY_MB):
+        try:
+            load_study(path)
+        except AutotuneError:
+            pass
+
+
+@settings(max_examples=N_FUZZ)
+@given(study_texts())
+def test_fuzz_study_loader_near_valid_files(tmp_path_factory, text):
+    tally()
+    _load_study(tmp_path_factory, text)
+
+
+@settings(max_examples=n_examples(300, long=10_000, dev=20))
+@given(st.one_of(st.text(max_size=200), st.binary(max_size=200).map(lambda b: b.decode("latin-1"))))
+def test_fuzz_study_loader_random_text(tmp_path_factory, text):
+    tally()
+    _load_study(tmp_path_factory, text)
+
+
+# ------------------------------------------------------------------------------------------ suite files
+@st.composite
+def suite_docs(draw):
+    plants = [{"id": "lag", "group": "g", "expr": "1/(s + 1)^2", "delay_s": draw(st.floats(0, 1))},
+              {"id": "fo", "group": "h", "expr": "1/(0.8 s^2.2 + 0.5 s^0.9 + 1)"},
+              {"id": "motor", "group": "g", "dc_motor": {"J": 0.03, "b": 0.019, "K": 0.1331, "R": 6.0, "L": 4.5e-3}}]
+    doc = {"schema": "autotune.suite/1", "name": "fuzz", "title": "t", "source": "s",
+           "families": draw(st.sampled_from([["pi"], ["fopi"], ["pi", "fopi"]])),
+           "controller": {"kp": [0, 100], "ki": [0, 100], "lam": [0.05, 1.95]},
+           "specification": [{"id": "ise", "objective": {"metric": "ise_setpoint"},
+                              "constraints": [{"metric": "ms", "op": "<=", "bound": draw(st.floats(1.1, 3))}]}],
+           "plant": draw(st.lists(st.sampled_from(plants), min_size=1, max_size=3, unique_by=lambda d: d["id"]))}
+    return _mutate(draw, copy.deepcopy(doc))
+
+
+@st.composite
+def suite_texts(draw):
+    text = to_toml(draw(suite_docs()))
+    if draw(st.booleans()):
+        text = draw(mutated(st.just(text)))
+    return text
+
+
+def _load_suite(tmp_path_factory, text: str):
+    path = tmp_path_factory.getbasetemp() / "fuzz_suite.toml"
+    path.write_text(text, encoding="utf-8", errors="surrogatepass")
+    with limited(TIME_S, MEMORY_MB):
+        try:
+            load_suite(path)
+        except AutotuneError:
+            pass
+
+
+@settings(max_examples=N_FUZZ)
+@given(suite_texts())
+def test_fuzz_suite_loader_near_valid_files(tmp_path_factory, text):
+    tally()
+    _load_suite(tmp_path_factory, text)
+
+
+@settings(max_examples=n_examples(300, long=10_000, dev=20))
+@given(st.one_of(st.text(max_size=200), st.binary(max_size=200).map(lambda b: b.decode("latin-1"))))
+def test_fuzz_suite_loader_random_text(tmp_path_factory, text):
+    tally()
+    _load_suite(tmp_path_factory, text)
