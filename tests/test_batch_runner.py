@@ -237,9 +237,11 @@ def test_run_study_stores_timed_out_jobs_as_rows(tmp_path):
     from autotune.batch import run_study
 
     study = _study(tmp_path, "a")
-    df = run_study(study, tmp_path / "run", jobs=2, job_timeout_s=0.01, quiet=True, report=False)
+    # 0.1 ms: no job can finish in it (a fixed PI's certificate alone is ~7 ms; at the 10 ms this test had,
+    # case 0 of a warm worker finished in time once and was stored 'ok')
+    df = run_study(study, tmp_path / "run", jobs=2, job_timeout_s=1e-4, quiet=True, report=False)
     assert list(df["case_id"]) == [0, 1, 2] and list(df["status"]) == ["timeout"] * 3, df
-    assert all("job timeout of 0.01 s" in e or "hard deadline" in e for e in df["error"]), list(df["error"])
+    assert all("job timeout of 0.0001 s" in e or "hard deadline" in e for e in df["error"]), list(df["error"])
     assert list(df["param_J"]) == [0.03, 0.03 * 1.1, 0.03 * 0.9]  # case 0: the nominal value
     assert df["objective"].isna().all() and df["feasible"].isna().all()
     again = run_study(study, tmp_path / "run", jobs=2, quiet=True, report=False)  # nothing left to run
