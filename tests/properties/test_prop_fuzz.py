@@ -194,21 +194,27 @@ def problem_docs(draw):
 
 
 @st.composite
-def problem_texts(draw):
-    text = to_toml(draw(problem_docs()))
+def texts(draw, docs):
+    """A document of ``docs`` written as TOML, then, half the time, mutated as text."""
+    text = to_toml(draw(docs))
     if draw(st.booleans()):
         text = draw(mutated(st.just(text)))
     return text
 
 
-def _load(tmp_path_factory, text: str):
-    path = tmp_path_factory.getbasetemp() / "fuzz_problem.toml"
+def _load_with(loader, tmp_path_factory, text: str, time_s: float = TIME_S):
+    """``loader`` on ``text`` written to a file, under the time and memory limits: a typed error or nothing."""
+    path = tmp_path_factory.getbasetemp() / f"fuzz_{loader.__name__}.toml"
     path.write_text(text, encoding="utf-8", errors="surrogatepass")
-    with limited(TIME_S, MEMORY_MB):
+    with limited(time_s, MEMORY_MB):
         try:
-            load_problem(path)
+            loader(path)
         except AutotuneError:
             pass
+
+
+def _load(tmp_path_factory, text: str):
+    _load_with(load_problem, tmp_path_factory, text)
 
 
 @settings(max_examples=N_FUZZ)
@@ -219,7 +225,7 @@ def test_fuzz_problem_loader_random_text(tmp_path_factory, text):
 
 
 @settings(max_examples=N_FUZZ)
-@given(problem_texts())
+@given(texts(problem_docs()))
 def test_fuzz_problem_loader_near_valid_files(tmp_path_factory, text):
     tally()
     _load(tmp_path_factory, text)
@@ -268,26 +274,12 @@ def study_docs(draw):
     return _mutate(draw, copy.deepcopy(doc))
 
 
-@st.composite
-def study_texts(draw):
-    text = to_toml(draw(study_docs()))
-    if draw(st.booleans()):
-        text = draw(mutated(st.just(text)))
-    return text
-
-
 def _load_study(tmp_path_factory, text: str):
-    path = tmp_path_factory.getbasetemp() / "fuzz_study.toml"
-    path.write_text(text, encoding="utf-8", errors="surrogatepass")
-    with limited(STUDY_TIME_S, MEMORY_MB):
-        try:
-            load_study(path)
-        except AutotuneError:
-            pass
+    _load_with(load_study, tmp_path_factory, text, STUDY_TIME_S)
 
 
 @settings(max_examples=N_FUZZ)
-@given(study_texts())
+@given(texts(study_docs()))
 def test_fuzz_study_loader_near_valid_files(tmp_path_factory, text):
     tally()
     _load_study(tmp_path_factory, text)
@@ -315,26 +307,12 @@ def suite_docs(draw):
     return _mutate(draw, copy.deepcopy(doc))
 
 
-@st.composite
-def suite_texts(draw):
-    text = to_toml(draw(suite_docs()))
-    if draw(st.booleans()):
-        text = draw(mutated(st.just(text)))
-    return text
-
-
 def _load_suite(tmp_path_factory, text: str):
-    path = tmp_path_factory.getbasetemp() / "fuzz_suite.toml"
-    path.write_text(text, encoding="utf-8", errors="surrogatepass")
-    with limited(TIME_S, MEMORY_MB):
-        try:
-            load_suite(path)
-        except AutotuneError:
-            pass
+    _load_with(load_suite, tmp_path_factory, text)
 
 
 @settings(max_examples=N_FUZZ)
-@given(suite_texts())
+@given(texts(suite_docs()))
 def test_fuzz_suite_loader_near_valid_files(tmp_path_factory, text):
     tally()
     _load_suite(tmp_path_factory, text)
