@@ -1,7 +1,8 @@
 """Every exact routine returns within a bounded time and memory on every generated input.
 
 ``margins``, ``closed_loop_stability`` and ``stability_region`` run in a forked child under a
-time and an address-space limit (``tests/test_bad_input.run_limited``) on ordinary and hostile
+CPU-time and an address-space limit (``tests/test_bad_input.run_limited``; CPU time, so that a busy
+machine cannot fail a bounded case, with a wall-clock backstop for a blocked child) on ordinary and hostile
 loops: near-coincident orders (lam = 1 +- 1e-6..1e-12, plant orders a and a + 1e-9), high degree
 (60-100), tiny and huge coefficients (scaled by 1e+-40..1e+-150). An answer or a typed autotune
 error is fine; a hang, a memory blow-up or any other exception is a failure.
