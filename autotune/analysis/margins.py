@@ -341,9 +341,9 @@ def _sensitivity_peak_delayed(loop: FractionalTF, grid: np.ndarray) -> tuple[flo
         dist = np.abs(1.0 + loop.freqresp(grid))
 
     def slope(w):   # d|1 + L|^2/dw / 2, vectorised
+        (nv, ndw), (dv, ddw) = n.at_jw_and_dw(w), d.at_jw_and_dw(w)
         with np.errstate(all="ignore"):  # a high-degree D overflows its square far above the band
-            nv, dv = n.at_jw(w), d.at_jw(w)
-            dl = (n.at_jw_dw(w) * dv - nv * d.at_jw_dw(w)) / dv**2
+            dl = (ndw * dv - nv * ddw) / dv**2
             return np.real(np.conj(1.0 + nv / dv) * dl)
 
     cands = _limits_abs_one_plus_l(loop)
@@ -359,8 +359,8 @@ def _sensitivity_peak_delayed(loop: FractionalTF, grid: np.ndarray) -> tuple[flo
     idx = idx[np.argsort(dist[idx], kind="stable")]
     with np.errstate(all="ignore"):
         wi = grid[idx]
-        nv, dv = n.at_jw(wi), d.at_jw(wi)
-        dl_abs = np.abs((n.at_jw_dw(wi) * dv - nv * d.at_jw_dw(wi)) / dv**2)
+        (nv, ndw), (dv, ddw) = n.at_jw_and_dw(wi), d.at_jw_and_dw(wi)
+        dl_abs = np.abs((ndw * dv - nv * ddw) / dv**2)
     h = np.maximum(grid[idx] - grid[idx - 1], grid[idx + 1] - grid[idx]) if idx.size else np.empty(0)
     lower = np.where(np.isfinite(dl_abs), dist[idx] - 2.0 * h * dl_abs, -np.inf)
     # every minimum whose bracket may hold a value below the best known (the limits and the grid's own minima,

@@ -165,10 +165,10 @@ def _dw_squared(controller: FOPID, which: str, w: np.ndarray, gg: np.ndarray, g_
 
 def _plant_jw(plant: FractionalTF, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``G(jw)`` and ``dG/dw``."""
+    (num, num_dw), (den, den_dw) = plant.num.at_jw_and_dw(w), plant.den.at_jw_and_dw(w)
     with np.errstate(all="ignore"):
-        num, den = plant.num.at_jw(w), plant.den.at_jw(w)
         gg = num / den
-        return gg, (plant.num.at_jw_dw(w) - gg * plant.den.at_jw_dw(w)) / den
+        return gg, (num_dw - gg * den_dw) / den
 
 
 @functools.lru_cache(maxsize=256)   # the search's ISE and peak-|u| bound of one design ask alike (by content)

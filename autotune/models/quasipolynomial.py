@@ -276,6 +276,25 @@ class QuasiPolynomial:
             out = out + rot * d
         return out
 
+    def at_jw_and_dw(self, w_rad_s) -> tuple[np.ndarray, np.ndarray]:
+        """``(at_jw(w), at_jw_dw(w))`` in one broadcast: the powers ``w^a`` and rotations ``e^{j(a pi/2 - w tau)}``
+        computed once for both (the refinements of Ms and of the slope of ``|1 + L|`` need the value and the
+        derivative at the same points, a few points a call). Terms added in order, as the two methods add them;
+        large or non-finite inputs take the two methods themselves."""
+        w = np.asarray(w_rad_s, dtype=float)
+        if not self.terms or not (w.size * len(self.terms) <= _BROADCAST_LIMIT and np.isfinite(w).all()):
+            return self.at_jw(w), self.at_jw_dw(w)
+        c, a, tau, unit, delayed = _term_arrays(self.terms)
+        wk = w[..., None]
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            pw = np.power(wk, a)
+            rot = np.exp(1j * (a * np.pi / 2 - wk * tau)) if delayed else unit
+            crot = c * rot
+            slope = np.where(a != 0.0, a * np.power(wk, a - 1.0), 0.0) - np.where(tau != 0.0, 1j * tau * pw, 0.0)
+            value = np.add.accumulate((c * pw) * rot, axis=-1)[..., -1]
+            deriv = np.add.accumulate(crot * slope, axis=-1)[..., -1]
+        return value, deriv
+
     def jw_parts(self) -> tuple[tuple[list[float], list[float]], tuple[list[float], list[float]]]:
         """``Q(jw) = A(w) + j B(w)`` for a delay-free Q: ``((a_coefs, powers), (b_coefs, powers))``.
 
