@@ -80,6 +80,57 @@ def _term_arrays(terms: tuple) -> tuple:
     return out
 
 
+#: QuasiPolynomial.__call__ groups terms by fractional order from this many points on (below, term by term) ...
+_GROUPED_MIN_SIZE = 1024
+#: ... when Horner's rule needs at most this many products a point (the integer parts of the orders)
+_GROUPED_MAX_DEGREE = 400
+_POWER_GROUPS: dict = {}
+
+
+def _power_groups(terms: tuple):
+    """``((fractional order, delay, coefficients of s^0..s^k), ...)`` of a term tuple (cached by content), or None
+    when the integer parts of the orders need more than _GROUPED_MAX_DEGREE products (term by term then)."""
+    if terms in _POWER_GROUPS:
+        return _POWER_GROUPS[terms]
+    by: dict[tuple[float, float], dict[int, float]] = {}
+    for t in terms:
+        k = math.floor(t.order + 1e-12)   # an order within 1e-12 of an integer is that integer (orders have 12 digits)
+        frac = round(t.order - k, _ORDER_DIGITS) + 0.0
+        if frac >= 1.0:
+            k, frac = k + 1, 0.0
+        deg = by.setdefault((max(frac, 0.0), t.delay_s), {})
+        deg[k] = deg.get(k, 0.0) + t.coef
+    out = None
+    if max(max(d) for d in by.values()) <= _GROUPED_MAX_DEGREE:
+        out = tuple((frac, tau, np.array([d.get(i, 0.0) for i in range(max(d) + 1)], dtype=float))
+                    for (frac, tau), d in sorted(by.items()))
+    if len(_POWER_GROUPS) >= 4096:
+        _POWER_GROUPS.clear()
+    _POWER_GROUPS[terms] = out
+    return out
+
+
+def _grouped_call(groups, s: np.ndarray) -> np.ndarray:
+    """``sum over groups of s^frac e^{-s tau} P(s)``, P by Horner's rule; ``s^frac = e^{frac log s}`` (principal
+    branch, 0 at s = 0 for frac > 0), as the term-by-term evaluation."""
+    out = np.zeros(s.shape, dtype=complex)
+    log_s = None
+    with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+        for frac, tau, coefs in groups:
+            acc = np.full(s.shape, coefs[-1], dtype=complex)
+            for c in coefs[-2::-1]:
+                acc *= s
+                acc += c
+            if frac:
+                if log_s is None:
+                    log_s = np.log(s)
+                acc = acc * np.where(s == 0, 0.0, np.exp(frac * log_s))
+            if tau:
+                acc = acc * np.exp(-s * tau)
+            out = out + acc
+    return out
+
+
 @dataclass(frozen=True, slots=True)
 class QuasiPolynomial:
     """A sum of terms, merged by (order, delay) and sorted by descending order.
@@ -216,11 +267,19 @@ class QuasiPolynomial:
 
     # ----- evaluation ------------------------------------------------------------
     def __call__(self, s) -> np.ndarray:
-        """Evaluate at complex ``s`` (array-like), principal branch."""
+        """Evaluate at complex ``s`` (array-like), principal branch.
+
+        Large arrays (an inverse Laplace transform's contour nodes times its sample times: 32 x 10,001 for a
+        reference response) take :func:`_grouped_call`: one complex power per distinct fractional part of the
+        orders instead of one per term, the integer parts by Horner's rule (same values to rounding)."""
         s = np.asarray(s, dtype=complex)
         out = np.zeros(s.shape, dtype=complex)
         if not self.terms:
             return out
+        if s.size >= _GROUPED_MIN_SIZE:
+            groups = _power_groups(self.terms)
+            if groups is not None:
+                return _grouped_call(groups, s)
         with np.errstate(divide="ignore", invalid="ignore"):
             log_s = np.log(s)
         for t in self.terms:
