@@ -108,3 +108,47 @@ def test_grouped_evaluation_at_zero_and_for_high_degree():
     assert _power_groups(big.terms) is None
     s = np.full(_GROUPED_MIN_SIZE, 1.001 + 0.001j)
     assert np.allclose(big(s), s ** (_GROUPED_MAX_DEGREE + 1) + 1.0, rtol=1e-12)
+
+
+# ----- on_rays: the Talbot grid s = inv_t row, a delay-free term as an outer product
+@settings(max_examples=200, deadline=None)
+@given(terms, st.lists(st.floats(1e-3, 1e3), min_size=1, max_size=12))
+def test_on_rays_equals_the_values_on_the_grid(ts, times):
+    """``on_rays`` equals ``__call__`` on the grid ``s = row / t`` of the 32-node Talbot rule, within rounding of a
+    no-cancellation bound (a delayed term: the grid evaluation itself)."""
+    from autotune.analysis.invlap import _talbot_row
+
+    q = _q(ts)
+    row, _ = _talbot_row(32)
+    inv = 1.0 / np.array(times)
+    s = np.outer(inv, row)
+    got, want = q.on_rays(inv, row), q(s)
+    assert got.shape == s.shape and np.array_equal(np.isfinite(got), np.isfinite(want))
+    with np.errstate(all="ignore"):
+        scale = sum(abs(t.coef) * np.abs(s) ** t.order * np.exp(-s.real * t.delay_s) * (1.0 + np.abs(s) * t.delay_s)
+                    for t in q.terms)
+    ok = np.isfinite(want) & np.isfinite(scale)
+    assert np.all(np.abs(got[ok] - want[ok]) <= 1e-13 * scale[ok])
+
+
+def test_talbot_on_rays_equals_talbot_on_the_flat_grid():
+    """The reference inversion through ``OnRays`` (the rays) and through the plain callable (every node) agree
+    to the rule's rounding floor on a FO loop's step response, with and without poles taken out: the weights of
+    the 32-node rule reach ~e^12.8, so a rounding-level change of F moves f(t) by up to ~1e-11 (measured 7e-12)."""
+    from autotune.analysis.invlap import OnRays, invert_with_poles, talbot
+
+    num = _q([(2.0, 0.9, 0.0), (1.0, 0.0, 0.0)])
+    den = _q([(0.8, 3.1, 0.0), (0.5, 1.9, 0.0), (1.0, 1.0, 0.0), (2.0, 0.9, 0.0), (1.0, 0.0, 0.0)])
+
+    def flat(s):
+        return num(s) / (s * den(s))
+
+    def rays(inv, row):
+        return num.on_rays(inv, row) / (np.outer(inv, row) * den.on_rays(inv, row))
+
+    t = np.linspace(0.01, 30.0, 3001)
+    a, b = talbot(OnRays(flat, rays), t), talbot(flat, t)
+    assert np.max(np.abs(a - b)) <= 5e-11 * max(1.0, float(np.max(np.abs(b))))
+    p, r = np.array([-0.5 + 2j, -0.5 - 2j]), np.array([0.1 - 0.2j, 0.1 + 0.2j])   # any poles: the same algebra
+    a, b = invert_with_poles(OnRays(flat, rays), t, p, r, step_value=1.0), invert_with_poles(flat, t, p, r, step_value=1.0)
+    assert np.max(np.abs(a - b)) <= 5e-11 * max(1.0, float(np.max(np.abs(b))))

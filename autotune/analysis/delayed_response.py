@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from autotune.analysis.invlap import de_hoog, talbot_encloses, talbot_nodes
+from autotune.analysis.invlap import OnRays, de_hoog, talbot_encloses, talbot_rays
 from autotune.analysis.poles import closed_loop_poles, dq_ds
 from autotune.analysis.timeresp import (TimeResponse, _evaluator, _initial_value, _lead, _origin_growth_note,
                                         _Signals, _undelayed)
@@ -140,9 +140,11 @@ def reference_delayed(loop: FractionalTF, q: QuasiPolynomial, sig: _Signals, whi
                 part_est.append(ej)
                 continue
 
-            def Fj(s, j=j):
-                rr, nn, dd = evr(s)
+            def fj(rr, nn, dd, s, j=j):
                 return rr / (s * dd * dd) * (-nn / dd) ** (j - 1)
+
+            Fj = OnRays(lambda s, fj=fj: fj(*evr(s), s),
+                        lambda inv, row, fj=fj: fj(*evr.rays(inv, row), inv[:, None] * row[None, :]))
 
             f, ej, sub_used = _invert_term(Fj, t - j * tau, tol_x, jump, open_loop, j + 1, d)
             parts.append(f)
@@ -231,12 +233,15 @@ def _invert_term(F, x: np.ndarray, tol_x: float, jump: float, open_loop: np.ndar
         fv = F(p + z)
         parts.append((p, np.array([np.mean(fv * z**k) for k in range(1, order + 1)])))
 
-    def rem(s):
-        v = F(s)
+    def minus_parts(v, s):
         for p, c in parts:
             for k, ck in enumerate(c, start=1):
                 v = v - ck / (s - p) ** k
         return v
+
+    rem = OnRays(lambda s: minus_parts(F(s), s),
+                 lambda inv, row: minus_parts(F.rays(inv, row), inv[:, None] * row[None, :])) if isinstance(F, OnRays) \
+        else (lambda s: minus_parts(F(s), s))
 
     vals = np.empty(xp.shape)
     for lo in range(0, xp.size, _CHUNK):
@@ -267,9 +272,10 @@ def _talbot_power_terms(evr, x: np.ndarray, n_terms: int, n_nodes: int) -> np.nd
     out = np.empty((n_terms, x.size))
     for lo in range(0, x.size, _CHUNK):
         xs = x[lo:lo + _CHUNK]
-        s, w = talbot_nodes(xs, n_nodes)
+        inv, row_s, row_w = talbot_rays(xs, n_nodes)
+        s, w = inv[:, None] * row_s[None, :], inv[:, None] * row_w[None, :]
         with np.errstate(all="ignore"):
-            rr, nn, dd = evr(s)
+            rr, nn, dd = evr.rays(inv, row_s)
             acc = w * (rr / (s * dd * dd))
             ww = -nn / dd
             for j in range(n_terms):
@@ -279,9 +285,15 @@ def _talbot_power_terms(evr, x: np.ndarray, n_terms: int, n_nodes: int) -> np.nd
 
 
 def _talbot_rows(F, x: np.ndarray, n_nodes: int) -> np.ndarray:
-    s, w = talbot_nodes(x, n_nodes)
+    inv, row_s, row_w = talbot_rays(x, n_nodes)
+    w = inv[:, None] * row_w[None, :]
     with np.errstate(all="ignore"):
-        v = np.real(np.sum(w * F(s.ravel()).reshape(s.shape), axis=1))
+        if isinstance(F, OnRays):
+            vals = F.rays(inv, row_s)
+        else:
+            s = inv[:, None] * row_s[None, :]
+            vals = F(s.ravel()).reshape(s.shape)
+        v = np.real(np.sum(w * vals, axis=1))
     return v
 
 

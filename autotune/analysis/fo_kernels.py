@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from autotune.analysis.invlap import invert_with_poles, talbot, talbot_encloses
+from autotune.analysis.invlap import OnRays, invert_with_poles, talbot, talbot_encloses
 from autotune.analysis.poles import closed_loop_poles
 from autotune.errors import AnalysisError
 from autotune.models.fractional_tf import FractionalTF
@@ -89,8 +89,14 @@ def fo_plant_kernels(plant: FractionalTF, h: float, n: int) -> tuple[np.ndarray,
         with np.errstate(all="ignore"):
             res = res_g / p**power if p.size else res_g
 
-            def F(s):
+            def flat(s):
                 return n0(s) / (d0(s) * s**power)
+
+            def rays(inv, row):   # the same on the Talbot grid s = inv row (s^power = inv^power row^power)
+                with np.errstate(all="ignore"):
+                    return n0.on_rays(inv, row) / (d0.on_rays(inv, row) * np.outer(inv ** power, row ** power))
+
+            F = OnRays(flat, rays)
 
         # the pole at s = 0 of 1/s^power stays inside the contour (Talbot encloses it). Where the
         # contour of t encloses every pole of G too (small t: it shrinks like 1/t), F is inverted

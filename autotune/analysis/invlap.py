@@ -23,17 +23,37 @@ if TYPE_CHECKING:
     from autotune.models.quasipolynomial import QuasiPolynomial
 
 
+class OnRays:
+    """A transform ``F(s)`` (``flat``: values at an array of s) with a fast evaluation on the Talbot grid
+    ``s = inv_t[:, None] * row[None, :]`` (``rays(inv_t, row)``, shape ``(len(inv_t), len(row))``; see
+    :meth:`QuasiPolynomial.on_rays`). :func:`talbot` and :func:`invert_with_poles` use ``rays`` when F has it."""
+
+    def __init__(self, flat: Callable[[np.ndarray], np.ndarray], rays: Callable[[np.ndarray, np.ndarray], np.ndarray]):
+        self.flat, self.rays = flat, rays
+
+    def __call__(self, s):
+        return self.flat(s)
+
+
 def talbot(F: Callable[[np.ndarray], np.ndarray], t_s, n_nodes: int = 32, chunk: int = 2048) -> np.ndarray:
     """``f(t) = L^-1[F](t)`` for ``t > 0`` by the fixed Talbot method (vectorized over t, in chunks
-    of ``chunk`` times so the memory stays a few MB whatever the number of samples)."""
+    of ``chunk`` times so the memory stays a few MB whatever the number of samples; an :class:`OnRays` F is
+    evaluated on the grid's rays)."""
     t = np.asarray(t_s, dtype=float)
     if np.any(t <= 0):
         raise AnalysisError("talbot: t must be > 0")
     out = np.empty(t.shape)
     flat_t, flat_out = t.ravel(), out.reshape(-1)
+    row_s, row_w = _talbot_row(int(n_nodes))
     for lo in range(0, flat_t.size, chunk):
-        s, w = talbot_nodes(flat_t[lo:lo + chunk], n_nodes)
-        flat_out[lo:lo + chunk] = np.real(np.sum(w * F(s.ravel()).reshape(s.shape), axis=1))
+        inv = 1.0 / flat_t[lo:lo + chunk]
+        w = inv[:, None] * row_w[None, :]
+        if isinstance(F, OnRays):
+            vals = F.rays(inv, row_s)
+        else:
+            s = inv[:, None] * row_s[None, :]
+            vals = F(s.ravel()).reshape(s.shape)
+        flat_out[lo:lo + chunk] = np.real(np.sum(w * vals, axis=1))
     return out
 
 
@@ -46,6 +66,13 @@ def talbot_nodes(x_s: np.ndarray, n_nodes: int = 32) -> tuple[np.ndarray, np.nda
     row_s, row_w = _talbot_row(int(n_nodes))
     inv = (1.0 / x)[:, None]
     return inv * row_s[None, :], inv * row_w[None, :]
+
+
+def talbot_rays(x_s: np.ndarray, n_nodes: int = 32) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(1/x, x s_k, x w_k)``: the nodes of :func:`talbot_nodes` as rays, ``s = (1/x)[:, None] * row[None, :]``
+    (for :meth:`QuasiPolynomial.on_rays`), and the weights' row."""
+    row_s, row_w = _talbot_row(int(n_nodes))
+    return 1.0 / np.asarray(x_s, dtype=float), row_s, row_w
 
 
 @functools.lru_cache(maxsize=8)
@@ -102,6 +129,21 @@ def invert_with_poles(F, t_s, poles, residues, n_nodes: int = 32, step_value: fl
         if c:
             out = out - c / s
         return out
+
+    if isinstance(F, OnRays):
+        def rem_rays(inv, row):
+            s = inv[:, None] * row[None, :]
+            out = F.rays(inv, row)
+            if p.size:
+                poles = np.zeros(s.shape, dtype=complex)
+                for pk, rk in zip(p, res):
+                    poles += rk / (s - pk)
+                out = out - poles
+            if c:
+                out = out - c / s
+            return out
+
+        rem = OnRays(rem, rem_rays)
 
     out = np.zeros(t.shape)
     pos = t > 0

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from autotune.analysis.invlap import invert_with_poles, origin_part, talbot_encloses
+from autotune.analysis.invlap import OnRays, invert_with_poles, origin_part, talbot_encloses
 from autotune.analysis.poles import closed_loop_poles
 from autotune.errors import AnalysisError, ModelError
 from autotune.models.controllers import FOPID
@@ -263,12 +263,23 @@ def _reference(plant, controller, which, t_final_s, dt_s, n_nodes, signals) -> T
                     f"(t > {t_in:.3g} s): they are not determined in double precision (e.g. a factor that cancels in "
                     "L, or a high power of one factor)")
 
-        def F(s, num=num, pw=pw, higher=higher):
+        def flat(s, num=num, pw=pw, higher=higher):
             with np.errstate(all="ignore"):
                 v = num(s) / (s * q(s)) if pw == 1.0 else num(s) / (np.exp(pw * np.log(s)) * q(s))
             for n, c in enumerate(higher, start=2):
                 v = v - c / s**n
             return v
+
+        def rays(inv, row, num=num, pw=pw, higher=higher):   # the same on the Talbot grid s = inv row
+            s = inv[:, None] * row[None, :]
+            with np.errstate(all="ignore"):
+                s_pw = s if pw == 1.0 else np.outer(inv ** pw, np.exp(pw * np.log(row)))
+                v = num.on_rays(inv, row) / (s_pw * q.on_rays(inv, row))
+            for n, c in enumerate(higher, start=2):
+                v = v - c / s**n
+            return v
+
+        F = OnRays(flat, rays)
 
         def poly(x, higher=higher):
             return sum((c * x ** (n - 1) / math.factorial(n - 1) for n, c in enumerate(higher, start=2)),
@@ -335,6 +346,7 @@ def _evaluator(*qps: QuasiPolynomial):
             out.append(v)
         return out
 
+    ev.rays = lambda inv, row: [qp.on_rays(inv, row) for qp in qps]   # the same on a Talbot grid s = inv row
     return ev
 
 

@@ -294,6 +294,31 @@ class QuasiPolynomial:
             out = out + v
         return out
 
+    def on_rays(self, inv_t, row) -> np.ndarray:
+        """Values at ``s = inv_t[i] * row[k]`` (``inv_t > 0`` real, ``row`` complex), shape ``(len(inv_t), len(row))``.
+
+        An inverse Laplace contour scaled by ``1/t`` (the fixed Talbot rule: ``s = row / t``) is such a grid: ``s^a =
+        inv_t^a row^a`` exactly (``log s = log inv_t + log row``, the principal branch), so a delay-free term costs
+        one outer product instead of a complex power at every node. Terms with a delay, or whose factors could
+        overflow or underflow (``|a log inv_t|`` or ``|a log |row||`` past 700), take :meth:`__call__` on the grid."""
+        inv_t = np.asarray(inv_t, dtype=float).ravel()
+        row = np.asarray(row, dtype=complex).ravel()
+        if not self.terms:
+            return np.zeros((inv_t.size, row.size), dtype=complex)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lt, lr = np.log(inv_t), np.log(row)
+        reach = max(float(np.max(np.abs(lt), initial=0.0)), float(np.max(np.abs(lr.real), initial=0.0)))
+        if self.has_delay or not (np.isfinite(reach) and self.degree * reach < 700.0):
+            return self(np.outer(inv_t, row))
+        out = np.zeros((inv_t.size, row.size), dtype=complex)
+        with np.errstate(over="ignore", invalid="ignore"):   # a product past the float range: as __call__ says
+            for t in self.terms:
+                if t.order == 0.0:
+                    out += t.coef
+                else:
+                    out += np.outer(t.coef * np.exp(t.order * lt), np.exp(t.order * lr))
+        return out
+
     def at_jw(self, w_rad_s) -> np.ndarray:
         """Evaluate at ``s = j w`` with the exact phase ``a pi/2`` (no log of a complex number).
 
