@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autotune.analysis.invlap import invert_with_poles
+from autotune.analysis.invlap import OnRays, invert_with_poles
 from autotune.analysis.poles import closed_loop_poles, dq_ds, w_polynomial
 from autotune.errors import AnalysisError, ModelError
 from autotune.models.controllers import FOPID
@@ -220,10 +220,17 @@ def reference_peak(plant: FractionalTF, controller: FOPID, which: str = "setpoin
 
     ev_nq = _evaluator(num, q)   # num and Q share log s and the powers
 
-    def F(s):
+    def flat(s):
         a, b = ev_nq(np.asarray(s, dtype=complex))
         with np.errstate(all="ignore"):
             return a / (s * b)
+
+    def rays(inv, row):   # the same on the Talbot grid s = inv row
+        a, b = ev_nq.rays(inv, row)
+        with np.errstate(all="ignore"):
+            return a / (np.outer(inv, row) * b)
+
+    F = OnRays(flat, rays)
 
     def talbot(t, n_nodes=32):
         return invert_with_poles(F, np.asarray(t, dtype=float), p, res, n_nodes, step_value=step)
