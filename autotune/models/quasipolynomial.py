@@ -94,11 +94,11 @@ def _power_groups(terms: tuple):
         return _POWER_GROUPS[terms]
     by: dict[tuple[float, float], dict[int, float]] = {}
     for t in terms:
-        k = math.floor(t.order + 1e-12)   # an order within 1e-12 of an integer is that integer (orders have 12 digits)
-        frac = round(t.order - k, _ORDER_DIGITS) + 0.0
+        k = math.floor(t.order)
+        frac = round(t.order - k, _ORDER_DIGITS) + 0.0   # orders have 12 decimals: 2.2 - 2 and 1.2 - 1 are one 0.2
         if frac >= 1.0:
             k, frac = k + 1, 0.0
-        deg = by.setdefault((max(frac, 0.0), t.delay_s), {})
+        deg = by.setdefault((frac, t.delay_s), {})
         deg[k] = deg.get(k, 0.0) + t.coef
     out = None
     if max(max(d) for d in by.values()) <= _GROUPED_MAX_DEGREE:
