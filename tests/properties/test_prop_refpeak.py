@@ -40,7 +40,7 @@ def _u_at(plant, c, which, t):
                              step_value=origin_part(num, q, 1.0)[0])
 
 
-@settings(max_examples=n_examples(30, long=400, dev=5), deadline=None)
+@settings(max_examples=n_examples(200, long=10_000, dev=5), deadline=None)
 @given(loop_cases(kinds=KINDS, kp_range=(0.05, 10.0), ki_range=(0.01, 10.0)), st.sampled_from(["setpoint", "load"]))
 def test_certified_peak_is_an_upper_bound_within_1e9_of_an_attained_value(case, which):
     tally()
