@@ -31,6 +31,9 @@ from autotune.problem import LOOP_METRICS, Problem
 
 _SEARCH_DT_S = 5e-3
 _CERTIFY_DT_S = 2e-3
+#: the certificate takes a reference response's samples only where its self-check (the 32- against the 24-node
+#: inversion) agrees to this, relative to max(1, the largest sample): beyond, the metrics are not certified
+REFERENCE_CHECK_TOL = 1e-6
 #: the signal each time-domain metric needs (the certificate computes only those, by the reference method)
 _SIGNAL_OF = {"iae": "e", "ise": "e", "itae": "e", "itse": "e", "u_peak": "u", "u_tv": "u"}
 
@@ -126,11 +129,32 @@ def metric_value(name: str, problem: Problem, c: FOPID, m: Margins, cache: dict,
                                 metric_step_s(g, c, problem.horizon_s, _CERTIFY_DT_S / 10), "stepping")
                 cache[which] = response_metrics(resp)
             else:
-                cache[which] = peak_resampled(g, c, problem.horizon_s, resp, response_metrics(resp))
+                try:
+                    check_reference(resp)
+                except AnalysisError as exc:   # every metric of this signal says so, without a second inversion
+                    cache[which] = exc
+                else:
+                    cache[which] = peak_resampled(g, c, problem.horizon_s, resp, response_metrics(resp))
     rm = cache[which]
+    if isinstance(rm, AnalysisError):
+        raise rm
     if name in ("overshoot_pct", "rise_time_s", "settling_time_s"):
         return getattr(rm, name)
     return getattr(rm, name.rsplit("_", 1)[0])
+
+
+def check_reference(resp) -> None:
+    """Raise ``AnalysisError`` when the reference response's self-check disagrees by more than
+    REFERENCE_CHECK_TOL of its scale: its samples are then no certificate (a 20-fold root cluster under a loop
+    gain of 1e-15, whose closed-loop pole at -1e-14 has a residue of 5e14 cancelling the step's: max |u| 12,830
+    by the samples against ~74 exact, self-check 1.1e4; the certificate took 12,830)."""
+    est = float(resp.error_estimate or 0.0)
+    with np.errstate(invalid="ignore"):
+        scale = max(1.0, *(float(np.nanmax(np.abs(x))) for x in (resp.y, resp.u, resp.e) if np.isfinite(x).any()))
+    if not est <= REFERENCE_CHECK_TOL * scale:
+        raise AnalysisError(f"the reference response's self-check disagrees by {est:.2g} (more than "
+                            f"{REFERENCE_CHECK_TOL:g} of its scale {scale:.3g}): its time-domain metrics are not "
+                            "certified")
 
 
 def certify_step_s(g, c: FOPID, horizon_s: float) -> float:
@@ -179,6 +203,7 @@ def peak_resampled(g, c: FOPID, horizon_s: float, resp, rm):
     t_end = max(e for _, e in peaks.values())  # one finer inversion for both signals
     fine = reference_response(g, c, resp.input, t_end, max(dt / PEAK_RESAMPLING, t_end / _PEAK_SAMPLES_MAX),
                               signals=tuple(peaks))
+    check_reference(fine)
     out = {}
     for name, (sampled, _) in peaks.items():
         fx = getattr(fine, name)

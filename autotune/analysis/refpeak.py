@@ -216,6 +216,11 @@ def reference_peak(plant: FractionalTF, controller: FOPID, which: str = "setpoin
     step = _at0(num) / q0
     if not np.all(np.isfinite(res)) or np.any(dq == 0):
         return _fail("a repeated or unresolved pole")
+    if p.size:   # each pole's rounding disc (as closed_loop_poles): a root cluster's residues are not determined
+        qscale = np.array([sum(abs(t.coef) * abs(z) ** t.order for t in q.terms) for z in p])
+        radius = 4 * len(q.terms) * 2.0**-53 * qscale / np.abs(dq)
+        if np.any(radius > 1e-6 * np.maximum(np.abs(p), 1e-300)):
+            return _fail("a root cluster (a multiple pole split by rounding): its residues are not determined")
     x0 = _initial_value(num, q)
 
     ev_nq = _evaluator(num, q)   # num and Q share log s and the powers

@@ -193,13 +193,14 @@ def _setpoint_from_y(problem: Problem, c: FOPID, cache: dict, with_u: bool) -> N
 
     from autotune.analysis.metrics import response_metrics
     from autotune.analysis.timeresp import reference_response
-    from autotune.evaluation import peak_resampled, certify_step_s
+    from autotune.evaluation import certify_step_s, check_reference, peak_resampled
 
     g, horizon = problem.plant, problem.horizon_s
     try:
         resp = reference_response(g, c, "setpoint", horizon, certify_step_s(g, c, horizon),
                                   signals=("y", "u") if with_u else ("y",))
         resp = dataclasses.replace(resp, e=resp.r - resp.y)
+        check_reference(resp)
         cache["setpoint"] = peak_resampled(g, c, horizon, resp, response_metrics(resp))  # as the certificate
     except AnalysisError:  # metric_value tries again its own way and says why a metric is NaN
         return
@@ -231,7 +232,8 @@ def row_metrics(problem: Problem, c: FOPID, ev=None) -> tuple[dict, str, list[st
         except AutotuneError as exc:
             values[m] = math.nan
             notes.append(f"{m}: {' '.join(str(exc).split())}")
-    steps = "; ".join(f"{w}: {cache[w].method}" for w in ("setpoint", "load") if w in cache)
+    steps = "; ".join(f"{w}: {cache[w].method}" for w in ("setpoint", "load")
+                      if w in cache and not isinstance(cache[w], Exception))
     method = (f"certify: margins {ev.margins.method}, ISE by Parseval over 0..inf, time-domain metrics over "
               f"0..{problem.horizon_s:g} s sampled every <= 2 ms (the overshoot peak re-sampled 16x finer; settling "
               "time to the sample)"

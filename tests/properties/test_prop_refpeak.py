@@ -12,7 +12,7 @@ reason is one of its stated fallbacks.
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from autotune.analysis import refpeak
@@ -23,9 +23,12 @@ from autotune.analysis.timeresp import _signals, reference_response
 from autotune.errors import AutotuneError
 
 from tests.properties import n_examples, tally, tally_excluded, tally_filtered
-from tests.strategies import loop_cases
+from tests.strategies import LoopCase, loop_cases
+from tests.test_certificate_trust import DEN
 
 KINDS = ("rational", "high_degree", "fo_commensurate", "fo_noncommensurate", "integrator")
+CLUSTER = LoopCase(kind="high_degree", num=((10.0, 0.0),), den=DEN, delay_s=0.0, kp=8.375, ki=6.559004467801107,
+                   lam=1.0)
 HORIZON_S = 10.0
 
 
@@ -41,6 +44,7 @@ def _u_at(plant, c, which, t):
 
 
 @settings(max_examples=n_examples(200, long=10_000, dev=5), deadline=None)
+@example(CLUSTER, "setpoint")   # long profile (32496a3): a 20-fold root cluster, "certified" 1.16e248 (true ~74)
 @given(loop_cases(kinds=KINDS, kp_range=(0.05, 10.0), ki_range=(0.01, 10.0)), st.sampled_from(["setpoint", "load"]))
 def test_certified_peak_is_an_upper_bound_within_1e9_of_an_attained_value(case, which):
     tally()

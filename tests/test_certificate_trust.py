@@ -1,0 +1,68 @@
+"""The certificate never takes an inverse Laplace transform it cannot trust (issue 7, class "silently wrong").
+
+The loop: a 20-fold cluster of plant poles near s = -6.5 (``den`` below, a high-degree case of the long
+profile of the certified-peak property, seed-sharded run on 32496a3) under a loop gain of ~1e-15, PI 8.375 +
+6.559/s. The closed loop has a pole at ~ -1.2e-14 whose residue (~5e14) cancels the step's: over 10 s the error
+stays ~1 and u = Kp e + Ki int e rises to ~74, while the 32-node reference samples said max |u| = 12,830 (their
+24-node self-check disagreeing by 1.1e4), the certified peak said 1.16e248 (a modal sum over the cluster's
+undetermined residues) and the certificate took 12,830 as certified.
+"""
+
+from __future__ import annotations
+
+import math
+
+from autotune.analysis import refpeak
+from autotune.analysis.stability import closed_loop_stability
+from autotune.evaluation import evaluate
+from autotune.io.problem_file import load_problem_dict
+from autotune.models.controllers import FOPID
+from tests.strategies import LoopCase
+
+DEN = ((1.0, 20.0), (130.88455440799805, 19.0), (8087.04980928653, 18.0), (313568.404715496, 17.0),
+       (8554948.026383368, 16.0), (174526954.5817662, 15.0), (2761814942.6389294, 14.0),
+       (34707154366.07638, 13.0), (351711550670.63544, 12.0), (2901978633594.566, 11.0),
+       (19600576979827.504, 10.0), (108557834194437.19, 9.0), (492198899542233.25, 8.0),
+       (1817269366747510.0, 7.0), (5412253179832501.0, 6.0), (1.2808640595770992e+16, 5.0),
+       (2.3540070922670828e+16, 4.0), (3.241118006534284e+16, 3.0), (3.1493674341497716e+16, 2.0),
+       (1.929132546530142e+16, 1.0), (5615785205570252.0, 0.0))
+KP, KI = 8.375, 6.559004467801107
+CASE = LoopCase(kind="high_degree", num=((10.0, 0.0),), den=DEN, delay_s=0.0, kp=KP, ki=KI, lam=1.0)
+
+
+def test_the_loop_is_stable_and_u_is_small():
+    """The premise: stable, and |u| over 10 s below Kp + Ki * 10 (e stays in (0, 1]: y rises from 0 without
+    reaching 1 in 10 s when the slowest mode is 1e-14 rad/s), i.e. ~74, far below 12,830."""
+    assert closed_loop_stability(CASE.loop).stable
+
+
+def test_certified_peak_declines_a_root_cluster():
+    """Was Peak(value=1.16e248): the modal sum over residues a cluster leaves undetermined."""
+    assert refpeak.reference_peak(CASE.plant, CASE.controller, "setpoint", 10.0) is None
+    assert "root cluster" in refpeak.LAST_FALLBACK[0]
+
+
+def _problem(metric):
+    return load_problem_dict({
+        "schema": "autotune.problem/1", "name": "cluster",
+        "plant": {"num": [[10.0, 0.0]], "den": [list(t) for t in DEN]},
+        "controller": {"family": "pi", "kp": [0.0, 20.0], "ki": [0.0, 20.0]},
+        "evaluation": {"horizon_s": 10.0},
+        "objective": {"metric": "ise_setpoint"},
+        "constraints": [{"metric": metric, "op": "<=", "bound": 1e5}],
+    })
+
+
+def test_the_certificate_refuses_a_reference_whose_self_check_fails():
+    """Was feasible with u_peak_setpoint = 12,916 'certified' (true ~74): now the metric is NaN with the reason,
+    and the design is not certified feasible."""
+    ev = evaluate(_problem("u_peak_setpoint"), FOPID(KP, KI, 1.0), "certify")
+    assert math.isnan(ev.values["u_peak_setpoint"]) and not ev.feasible
+    assert any("self-check disagrees" in n and "not certified" in n for n in ev.notes), ev.notes
+    assert KP + KI * 10 < 80   # what u cannot exceed (see the first test), for the record
+
+
+def test_a_signal_whose_self_check_holds_is_still_certified():
+    """y of the same loop inverts fine (self-check ~2e-11: y stays ~0 over 10 s): overshoot 0, certified."""
+    ev = evaluate(_problem("overshoot_pct"), FOPID(KP, KI, 1.0), "certify")
+    assert ev.values["overshoot_pct"] == 0.0 and ev.feasible, (ev.values, ev.notes)
