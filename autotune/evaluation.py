@@ -32,7 +32,7 @@ from autotune.problem import LOOP_METRICS, Problem
 _SEARCH_DT_S = 5e-3
 _CERTIFY_DT_S = 2e-3
 #: the certificate takes a reference response's samples only where its self-check (the 32- against the 24-node
-#: inversion) agrees to this, relative to max(1, the largest sample): beyond, the metrics are not certified
+#: inversion) agrees to this, relative to max(1, the largest sample); beyond, it takes the fine stepping mode
 REFERENCE_CHECK_TOL = 1e-6
 #: the signal each time-domain metric needs (the certificate computes only those, by the reference method)
 _SIGNAL_OF = {"iae": "e", "ise": "e", "itae": "e", "itse": "e", "u_peak": "u", "u_tv": "u"}
@@ -124,20 +124,14 @@ def metric_value(name: str, problem: Problem, c: FOPID, m: Margins, cache: dict,
                 resp = reference_response(g, c, which, problem.horizon_s,
                                           certify_step_s(g, c, problem.horizon_s),
                                           signals=wanted or ("y", "e", "u"))
-            except AnalysisError:  # e.g. a Kd term the reference mode cannot take: the fine stepping mode
+                check_reference(resp)
+            except AnalysisError:  # a Kd term the reference mode cannot take, or a failed self-check: fine stepping
                 resp = simulate(g, c, which, problem.horizon_s,
                                 metric_step_s(g, c, problem.horizon_s, _CERTIFY_DT_S / 10), "stepping")
                 cache[which] = response_metrics(resp)
             else:
-                try:
-                    check_reference(resp)
-                except AnalysisError as exc:   # every metric of this signal says so, without a second inversion
-                    cache[which] = exc
-                else:
-                    cache[which] = peak_resampled(g, c, problem.horizon_s, resp, response_metrics(resp))
+                cache[which] = peak_resampled(g, c, problem.horizon_s, resp, response_metrics(resp))
     rm = cache[which]
-    if isinstance(rm, AnalysisError):
-        raise rm
     if name in ("overshoot_pct", "rise_time_s", "settling_time_s"):
         return getattr(rm, name)
     return getattr(rm, name.rsplit("_", 1)[0])
@@ -147,7 +141,8 @@ def check_reference(resp) -> None:
     """Raise ``AnalysisError`` when the reference response's self-check disagrees by more than
     REFERENCE_CHECK_TOL of its scale: its samples are then no certificate (a 20-fold root cluster under a loop
     gain of 1e-15, whose closed-loop pole at -1e-14 has a residue of 5e14 cancelling the step's: max |u| 12,830
-    by the samples against ~74 exact, self-check 1.1e4; the certificate took 12,830)."""
+    by the samples against ~74 exact, self-check 1.1e4; the certificate took 12,830). The caller
+    (:func:`metric_value`) then takes the fine stepping mode, as where the reference mode cannot take a loop."""
     est = float(resp.error_estimate or 0.0)
     with np.errstate(invalid="ignore"):
         scale = max(1.0, *(float(np.nanmax(np.abs(x))) for x in (resp.y, resp.u, resp.e) if np.isfinite(x).any()))

@@ -5,16 +5,19 @@ profile of the certified-peak property, seed-sharded run on 32496a3) under a loo
 6.559/s. The closed loop has a pole at ~ -1.2e-14 whose residue (~5e14) cancels the step's: over 10 s the error
 stays ~1 and u = Kp e + Ki int e rises to ~74, while the 32-node reference samples said max |u| = 12,830 (their
 24-node self-check disagreeing by 1.1e4), the certified peak said 1.16e248 (a modal sum over the cluster's
-undetermined residues) and the certificate took 12,830 as certified.
+undetermined residues) and the certificate took 12,830 as certified. Now the certified peak declines and the
+certificate refuses those samples for the fine stepping mode, which gets the closed form.
 """
 
 from __future__ import annotations
 
-import math
+import pytest
 
 from autotune.analysis import refpeak
 from autotune.analysis.stability import closed_loop_stability
-from autotune.evaluation import evaluate
+from autotune.analysis.timeresp import reference_response
+from autotune.errors import AnalysisError
+from autotune.evaluation import check_reference, evaluate
 from autotune.io.problem_file import load_problem_dict
 from autotune.models.controllers import FOPID
 from tests.strategies import LoopCase
@@ -30,9 +33,7 @@ KP, KI = 8.375, 6.559004467801107
 CASE = LoopCase(kind="high_degree", num=((10.0, 0.0),), den=DEN, delay_s=0.0, kp=KP, ki=KI, lam=1.0)
 
 
-def test_the_loop_is_stable_and_u_is_small():
-    """The premise: stable, and |u| over 10 s below Kp + Ki * 10 (e stays in (0, 1]: y rises from 0 without
-    reaching 1 in 10 s when the slowest mode is 1e-14 rad/s), i.e. ~74, far below 12,830."""
+def test_the_loop_is_stable():
     assert closed_loop_stability(CASE.loop).stable
 
 
@@ -53,16 +54,21 @@ def _problem(metric):
     })
 
 
-def test_the_certificate_refuses_a_reference_whose_self_check_fails():
-    """Was feasible with u_peak_setpoint = 12,916 'certified' (true ~74): now the metric is NaN with the reason,
-    and the design is not certified feasible."""
+def test_the_certificate_takes_the_stepping_mode_where_the_reference_self_check_fails():
+    """Was feasible with u_peak_setpoint = 12,916 'certified'. Over 10 s y stays ~1e-13 (the slowest mode is
+    1e-14 rad/s), so e = 1 - y and u = Kp e + Ki int e = Kp + Ki t to ~1e-12: the peak is Kp + 10 Ki =
+    73.96504467801107 at t = 10 s. The reference fails its self-check, the certificate takes the fine stepping
+    mode (as where the reference cannot take a loop) and gets the closed form."""
+    exact = KP + 10.0 * KI
     ev = evaluate(_problem("u_peak_setpoint"), FOPID(KP, KI, 1.0), "certify")
-    assert math.isnan(ev.values["u_peak_setpoint"]) and not ev.feasible
-    assert any("self-check disagrees" in n and "not certified" in n for n in ev.notes), ev.notes
-    assert KP + KI * 10 < 80   # what u cannot exceed (see the first test), for the record
+    assert abs(ev.values["u_peak_setpoint"] - exact) <= 1e-9 * exact, ev.values
+    assert ev.feasible
+    with pytest.raises(AnalysisError, match="self-check disagrees by 1.1e"):
+        check_reference(reference_response(CASE.plant, CASE.controller, "setpoint", 10.0, 2e-3, signals=("u",)))
 
 
-def test_a_signal_whose_self_check_holds_is_still_certified():
-    """y of the same loop inverts fine (self-check ~2e-11: y stays ~0 over 10 s): overshoot 0, certified."""
+def test_a_signal_whose_self_check_holds_is_taken_as_it_is():
+    """y of the same loop inverts fine (self-check ~2e-11: y stays ~0 over 10 s): overshoot 0."""
+    check_reference(reference_response(CASE.plant, CASE.controller, "setpoint", 10.0, 2e-3, signals=("y",)))
     ev = evaluate(_problem("overshoot_pct"), FOPID(KP, KI, 1.0), "certify")
     assert ev.values["overshoot_pct"] == 0.0 and ev.feasible, (ev.values, ev.notes)

@@ -232,8 +232,7 @@ def row_metrics(problem: Problem, c: FOPID, ev=None) -> tuple[dict, str, list[st
         except AutotuneError as exc:
             values[m] = math.nan
             notes.append(f"{m}: {' '.join(str(exc).split())}")
-    steps = "; ".join(f"{w}: {cache[w].method}" for w in ("setpoint", "load")
-                      if w in cache and not isinstance(cache[w], Exception))
+    steps = "; ".join(f"{w}: {cache[w].method}" for w in ("setpoint", "load") if w in cache)
     method = (f"certify: margins {ev.margins.method}, ISE by Parseval over 0..inf, time-domain metrics over "
               f"0..{problem.horizon_s:g} s sampled every <= 2 ms (the overshoot peak re-sampled 16x finer; settling "
               "time to the sample)"
