@@ -33,11 +33,16 @@ HORIZON_S = 10.0
 
 
 def _u_at(plant, c, which, t):
+    """u at the times t (Talbot with the simple poles taken out); None on a root cluster, whose simple-pole
+    residues are not its modes (a double pole cancelled in the plant, (s + 4)^2 / (s + 4)^2: off by 2.4e-6 late,
+    where the contour no longer encloses it; the dense reference treats clusters, so it alone judges there)."""
     c_tf = c.tf()
     loop = c_tf.series(plant)
     q = loop.den + loop.num
     num = _signals(c_tf, plant, which).u
     poles = closed_loop_poles(q)
+    if poles.clustered:
+        return None
     res = num(poles.s) / (poles.s * poles.dq)
     return invert_with_poles(lambda s: num(s) / (s * q(s)), np.asarray(t, float), poles.s, res, 32,
                              step_value=origin_part(num, q, 1.0)[0])
@@ -45,6 +50,9 @@ def _u_at(plant, c, which, t):
 
 @settings(max_examples=n_examples(200, long=10_000, dev=5), deadline=None)
 @example(CLUSTER, "setpoint")   # long profile (32496a3): a 20-fold root cluster, "certified" 1.16e248 (true ~74)
+@example(LoopCase("rational", num=((22.0673406908459, 2.0), (176.53872552676717, 1.0), (353.07745105353433, 0.0)),
+                  den=((1.0, 2.0), (8.0, 1.0), (16.0, 0.0)), delay_s=0.0, kp=0.05, ki=0.3333333333333333, lam=1.0),
+         "setpoint")   # long profile (9b72fca): _u_at's simple residues on the cancelled (s + 4)^2, off by 7e-6
 @given(loop_cases(kinds=KINDS, kp_range=(0.05, 10.0), ki_range=(0.01, 10.0)), st.sampled_from(["setpoint", "load"]))
 def test_certified_peak_is_an_upper_bound_within_1e9_of_an_attained_value(case, which):
     tally()
@@ -63,8 +71,8 @@ def test_certified_peak_is_an_upper_bound_within_1e9_of_an_attained_value(case, 
         return
     i = int(np.argmax(np.abs(dense.u)))
     lo, hi = max(dense.t_s[i] - 2.2e-3, 1e-9), min(dense.t_s[i] + 2.2e-3, HORIZON_S)
-    fine = np.abs(_u_at(plant, c, which, np.linspace(lo, hi, 4401)))
-    sample_max = max(float(np.max(np.abs(dense.u))), float(np.max(fine)))
+    fine = _u_at(plant, c, which, np.linspace(lo, hi, 4401))
+    sample_max = max(float(np.max(np.abs(dense.u))), float(np.max(np.abs(fine))) if fine is not None else 0.0)
     scale = max(1.0, sample_max)
     # the reference's own accuracy: its self-check, at least 1e-11 (a slow pole near 0 with a large residue
     # costs Talbot ~1e-10 relative; refpeak takes real poles of rational loops out exactly)
@@ -73,6 +81,6 @@ def test_certified_peak_is_an_upper_bound_within_1e9_of_an_attained_value(case, 
     # within 1e-9 of the value it attained, or within the inversion's own self-check where that is larger
     # (high-degree loops: Talbot's 32- and 24-node rules differ by ~1e-8 near the horizon; refpeak adds it)
     assert pk.attained <= pk.value <= pk.attained + max(1e-9 * scale, 2.0 * acc), (case, which, pk, acc)
-    if pk.t_s > 0:
+    if pk.t_s > 0 and fine is not None:
         again = abs(float(_u_at(plant, c, which, np.array([pk.t_s]))[0]))
         assert abs(again - pk.attained) <= max(1e-9 * scale, acc), (case, which, pk, again)
