@@ -192,7 +192,8 @@ def table(rows: list[dict], profile: str, wall: float, code: int, workers: int, 
                      f"{r.get('filtered', '-')} | {sum(exc.values()) if exc else 0} | {fails} | {r['outcome']} | "
                      f"{r['wall_s']:.1f} |")
     if known:
-        lines += ["", "Excluded examples by class (each class has its own xfail test with the minimal example):", ""]
+        lines += ["", "Excluded examples by class (a method's stated fallback: the caller takes another path, e.g. the "
+                      "certified peak's to the dense reference):", ""]
         lines += [f"- {k}: {v}" for k, v in sorted(known.items())]
     xf = [r for r in rows if r["outcome"] in ("xfailed", "xpassed")]
     if xf:
