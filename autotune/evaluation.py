@@ -145,7 +145,7 @@ def check_reference(resp) -> None:
     (:func:`metric_value`) then takes the fine stepping mode, as where the reference mode cannot take a loop."""
     est = float(resp.error_estimate or 0.0)
     with np.errstate(invalid="ignore"):
-        scale = max(1.0, *(float(np.nanmax(np.abs(x))) for x in (resp.y, resp.u, resp.e) if np.isfinite(x).any()))
+        scale = max([1.0] + [float(np.nanmax(np.abs(x))) for x in (resp.y, resp.u, resp.e) if np.isfinite(x).any()])
     if not est <= REFERENCE_CHECK_TOL * scale:
         raise AnalysisError(f"the reference response's self-check disagrees by {est:.2g} (more than "
                             f"{REFERENCE_CHECK_TOL:g} of its scale {scale:.3g}): its time-domain metrics are not "
