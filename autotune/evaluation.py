@@ -125,12 +125,11 @@ def metric_value(name: str, problem: Problem, c: FOPID, m: Margins, cache: dict,
                                           certify_step_s(g, c, problem.horizon_s),
                                           signals=wanted or ("y", "e", "u"))
                 check_reference(resp)
+                cache[which] = peak_resampled(g, c, problem.horizon_s, resp, response_metrics(resp))
             except AnalysisError:  # a Kd term the reference mode cannot take, or a failed self-check: fine stepping
                 resp = simulate(g, c, which, problem.horizon_s,
                                 metric_step_s(g, c, problem.horizon_s, _CERTIFY_DT_S / 10), "stepping")
                 cache[which] = response_metrics(resp)
-            else:
-                cache[which] = peak_resampled(g, c, problem.horizon_s, resp, response_metrics(resp))
     rm = cache[which]
     if name in ("overshoot_pct", "rise_time_s", "settling_time_s"):
         return getattr(rm, name)
