@@ -47,6 +47,9 @@ from autotune.models.quasipolynomial import QuasiPolynomial
 
 #: the bound may exceed the best sample by at most this, relative to max(1, peak)
 REL_TOL = 2e-11
+#: the samples' own error (the modal sum's rounding, or Talbot M = 32 against M = 24) may be at most this, relative
+#: to max(1, peak): beyond, the method declines (near-coincident poles with large residues that cancel)
+SAMPLE_ERR_TOL = 1e-9
 #: at most this many exact samples (Talbot inversions) and this many bisection rounds
 MAX_SAMPLES = 2000
 MAX_ROUNDS = 60
@@ -459,6 +462,9 @@ def reference_peak(plant: FractionalTF, controller: FOPID, which: str = "setpoin
                 err = 1e-14 * (abs(step) + float(np.sum(np.abs(res)))) + 1e-12 * scale
             else:
                 err = 2.0 * float(np.max(np.abs(talbot(top) - talbot(top, 24)), initial=0.0)) + 1e-12 * scale
+            if not err <= SAMPLE_ERR_TOL * max(1.0, best):
+                return _fail("the samples' error estimate exceeds SAMPLE_ERR_TOL (near-coincident poles with large "
+                             "residues)")
             return Peak(float(max(best, float(np.max(ub))) + err), best, float(ts[i]), n_samples + 2 * top.size,
                         "certified peak: exact samples, bounds from the modes and the branch cut")
         # new samples: the midpoints of the intervals that fail; next to t = 0 (where x may move like t^lam,

@@ -53,6 +53,10 @@ def _u_at(plant, c, which, t):
 @example(LoopCase("rational", num=((22.0673406908459, 2.0), (176.53872552676717, 1.0), (353.07745105353433, 0.0)),
                   den=((1.0, 2.0), (8.0, 1.0), (16.0, 0.0)), delay_s=0.0, kp=0.05, ki=0.3333333333333333, lam=1.0),
          "setpoint")   # long profile (9b72fca): _u_at's simple residues on the cancelled (s + 4)^2, off by 7e-6
+@example(LoopCase("integrator", num=((1.0, 2.0), (1.8930906967163175, 1.0), (0.8930906967163175, 0.0)),
+                  den=((1.0, 3.0), (1.8930906967163175, 2.0), (0.8930906967163175, 1.0)), delay_s=0.0,
+                  kp=5.052734375, ki=3.71484375, lam=1.0),
+         "setpoint")   # long profile (6f4ccf3): a closed-loop pole 0.3 % from a cancelled one: err 3e-8 in the bound
 @given(loop_cases(kinds=KINDS, kp_range=(0.05, 10.0), ki_range=(0.01, 10.0)), st.sampled_from(["setpoint", "load"]))
 def test_certified_peak_is_an_upper_bound_within_1e9_of_an_attained_value(case, which):
     tally()
