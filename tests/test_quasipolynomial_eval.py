@@ -8,7 +8,7 @@ ulps, NaN and infinity in the same places), and ``at_jw_dw`` itself against a ce
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from autotune.models.quasipolynomial import QuasiPolynomial
@@ -69,6 +69,7 @@ def _term_by_term(ts, s):
 
 @settings(max_examples=200, deadline=None)
 @given(terms, st.lists(points, min_size=4, max_size=16))
+@example([(1.0, 2.0, 1.4375)], [(0.0, 0.0)] * 3 + [(2.71875, 0.0)])   # CI: e^{-752} underflows (exact 5.5e-322)
 def test_grouped_evaluation_equals_the_terms_to_rounding(ts, pts):
     """Large arrays (>= _GROUPED_MIN_SIZE points) take the grouped path: the same values as the terms added one
     by one, and both within rounding of extended precision (mpmath) at sampled points."""
@@ -86,14 +87,14 @@ def test_grouped_evaluation_equals_the_terms_to_rounding(ts, pts):
         scale = sum(abs(t.coef) * np.abs(s) ** t.order * np.exp(-s.real * t.delay_s) * (1.0 + np.abs(s) * t.delay_s)
                     for t in q.terms)
     ok = np.isfinite(want) & np.isfinite(scale)
-    assert np.all(np.abs(got[ok] - want[ok]) <= 1e-13 * scale[ok])
+    assert np.all(np.abs(got[ok] - want[ok]) <= 1e-13 * scale[ok] + 1e-300)
     mp.mp.dps = 40
     for z, g, sc in zip(base, got, scale):
         if not (np.isfinite(g) and np.isfinite(sc)):
             continue
         zz = mp.mpc(z.real, z.imag)
         exact = sum(mp.mpf(t.coef) * mp.exp(mp.mpf(t.order) * mp.log(zz) - zz * mp.mpf(t.delay_s)) for t in q.terms)
-        assert abs(complex(exact) - g) <= 1e-13 * sc, (z, g, complex(exact))
+        assert abs(complex(exact) - g) <= 1e-13 * sc + 1e-300, (z, g, complex(exact))   # + underflow
 
 
 def test_grouped_evaluation_at_zero_and_for_high_degree():

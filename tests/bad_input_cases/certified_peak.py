@@ -32,10 +32,35 @@ def _close(expected: float):
     return check
 
 
+def _dense_max(k: float) -> float:
+    import numpy as np
+
+    from autotune.analysis.timeresp import reference_response
+    from autotune.models.controllers import FOPID
+    from autotune.models.fractional_tf import FractionalTF
+
+    g = FractionalTF.from_terms([(1.0, 0)], [(1.0, 1), (1.0, 0)])
+    return float(np.max(np.abs(reference_response(g, FOPID(k, k, 1.0), "setpoint", 20.0, 2e-3, signals=("u",)).u)))
+
+
+def _declined_then(expected: float):
+    def check(got):
+        from autotune.analysis import refpeak
+
+        pk, dense = got
+        assert pk is None and "root cluster" in refpeak.LAST_FALLBACK[0], (pk, refpeak.LAST_FALLBACK)
+        assert abs(dense - expected) <= 1e-9 * max(1.0, expected), dense
+        return True
+
+    return check
+
+
 CASES = [
     value_case("certpeak-pi-peak-at-0plus", lambda: _peak(5.0), _close(5.0)),
     value_case("certpeak-pi-peak-at-horizon", lambda: _peak(0.5, 3.0), _close(1.0 - 0.5 * math.exp(-1.5))),
-    value_case("certpeak-pi-k1-constant", lambda: _peak(1.0), _close(1.0)),   # u = 1 exactly
+    # u = 1 exactly; Q = (s + 1)^2, a double pole split by rounding: the fast path declines (a root cluster's
+    # simple-pole residues are not its modes) and the dense reference gives 1
+    value_case("certpeak-pi-k1-constant", lambda: (_peak(1.0), _dense_max(1.0)), _declined_then(1.0)),
     value_case("certpeak-tiny-horizon", lambda: _peak(5.0, 1e-6), _close(5.0)),
     raises_case("certpeak-t-final-nan", lambda: _peak(5.0, math.nan), ModelError,
                 "t_final_s must be a finite number > 0"),
