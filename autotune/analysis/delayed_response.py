@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from autotune.analysis.invlap import OnRays, de_hoog, talbot_encloses, talbot_rays
+from autotune.analysis.invlap import OnRays, de_hoog, talbot, talbot_encloses, talbot_rays
 from autotune.analysis.poles import closed_loop_poles, dq_ds
 from autotune.analysis.timeresp import (TimeResponse, _evaluator, _initial_value, _lead, _origin_growth_note,
                                         _Signals, _undelayed)
@@ -285,15 +285,5 @@ def _talbot_power_terms(evr, x: np.ndarray, n_terms: int, n_nodes: int) -> np.nd
 
 
 def _talbot_rows(F, x: np.ndarray, n_nodes: int) -> np.ndarray:
-    inv, row_s, row_w = talbot_rays(x, n_nodes)
-    w = inv[:, None] * row_w[None, :]
     with np.errstate(all="ignore"):
-        if isinstance(F, OnRays):
-            vals = F.rays(inv, row_s)
-        else:
-            s = inv[:, None] * row_s[None, :]
-            vals = F(s.ravel()).reshape(s.shape)
-        v = np.real(np.sum(w * vals, axis=1))
-    return v
-
-
+        return talbot(F, x, n_nodes)

@@ -44,9 +44,8 @@ def talbot(F: Callable[[np.ndarray], np.ndarray], t_s, n_nodes: int = 32, chunk:
         raise AnalysisError("talbot: t must be > 0")
     out = np.empty(t.shape)
     flat_t, flat_out = t.ravel(), out.reshape(-1)
-    row_s, row_w = _talbot_row(int(n_nodes))
     for lo in range(0, flat_t.size, chunk):
-        inv = 1.0 / flat_t[lo:lo + chunk]
+        inv, row_s, row_w = talbot_rays(flat_t[lo:lo + chunk], n_nodes)
         w = inv[:, None] * row_w[None, :]
         if isinstance(F, OnRays):
             vals = F.rays(inv, row_s)
@@ -57,20 +56,10 @@ def talbot(F: Callable[[np.ndarray], np.ndarray], t_s, n_nodes: int = 32, chunk:
     return out
 
 
-def talbot_nodes(x_s: np.ndarray, n_nodes: int = 32) -> tuple[np.ndarray, np.ndarray]:
-    """Nodes ``s`` and complex weights ``w`` (both ``len(x) x n_nodes``) of the fixed Talbot rule:
-    ``f(x) = Re sum_k w_k F(s_k)`` for every x > 0 (the same rule as :func:`talbot`). The contour's radius is
-    ``r = 2M/(5x)``, so ``x s_k`` and with it ``e^(x s_k)`` do not depend on x: both arrays are one row of
-    constants (:func:`_talbot_row`, per M) over x."""
-    x = np.asarray(x_s, dtype=float)
-    row_s, row_w = _talbot_row(int(n_nodes))
-    inv = (1.0 / x)[:, None]
-    return inv * row_s[None, :], inv * row_w[None, :]
-
-
 def talbot_rays(x_s: np.ndarray, n_nodes: int = 32) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(1/x, x s_k, x w_k)``: the nodes of :func:`talbot_nodes` as rays, ``s = (1/x)[:, None] * row[None, :]``
-    (for :meth:`QuasiPolynomial.on_rays`), and the weights' row."""
+    """``(1/x, x s_k, x w_k)``: the fixed Talbot rule's nodes as rays, ``s = (1/x)[:, None] * row[None, :]`` (for
+    :meth:`QuasiPolynomial.on_rays`), and the weights' row: the contour's radius is ``r = 2M/(5x)``, so ``x s_k``
+    and ``x w_k`` do not depend on x (:func:`_talbot_row`, per M)."""
     row_s, row_w = _talbot_row(int(n_nodes))
     return 1.0 / np.asarray(x_s, dtype=float), row_s, row_w
 
