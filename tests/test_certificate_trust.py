@@ -72,3 +72,59 @@ def test_a_signal_whose_self_check_holds_is_taken_as_it_is():
     check_reference(reference_response(CASE.plant, CASE.controller, "setpoint", 10.0, 2e-3, signals=("y",)))
     ev = evaluate(_problem("overshoot_pct"), FOPID(KP, KI, 1.0), "certify")
     assert ev.values["overshoot_pct"] == 0.0 and ev.feasible, (ev.values, ev.notes)
+
+
+
+def _pi_plant_for(q_roots, kp):
+    """The plant 1/d for which PI kp + ki/s has closed-loop poles ``q_roots``: s d(s) + kp s + ki = prod (s - r)."""
+    import numpy as np
+
+    from autotune.models.fractional_tf import FractionalTF
+
+    q = np.real(np.poly(q_roots))   # s^n + ... + q[-1]
+    ki = float(q[-1])
+    d = q[:-1].copy()               # (Q - ki) / s
+    d[-1] -= kp
+    n = len(d) - 1
+    return FractionalTF.from_terms([(1.0, 0.0)], [(float(a), float(n - i)) for i, a in enumerate(d) if a]), ki
+
+
+@pytest.mark.parametrize("q_roots", [[-2.0, -2.0, -2.0], [-1 + 2j, -1 - 2j, -1 + 2j, -1 - 2j, -3.0],
+                                     [-0.7, -0.7, -4.0], [-1.0] * 6])
+def test_the_certified_peak_declines_every_multiple_closed_loop_pole(q_roots):
+    """The class: a closed loop with a multiple pole (PI 2 + ki/s on a plant built for it; the PI zero -ki/2
+    cancels none of them). Its simple-pole residues num/(s Q') are not the modes (t e^{pt} terms), so the
+    certified peak declines, naming the cause (the 20-fold cluster above is this class at its extreme; a split
+    real double root can also leave both pole searches, and the cross-check against Talbot then catches it)."""
+    plant, ki = _pi_plant_for(q_roots, 2.0)
+    c = FOPID(2.0, ki, 1.0)
+    assert closed_loop_stability(c.tf().series(plant)).stable
+    assert refpeak.reference_peak(plant, c, "setpoint", 10.0) is None
+    assert any(w in refpeak.LAST_FALLBACK[0] for w in ("root cluster", "repeated", "no pole search", "missed pole")), \
+        refpeak.LAST_FALLBACK
+
+
+def _expanded(roots, order=1.0):
+    """Q = prod (s^order - r) as a QuasiPolynomial (real coefficients: roots closed under conjugation)."""
+    import numpy as np
+
+    from autotune.models.quasipolynomial import QuasiPolynomial
+
+    c = np.real(np.poly(roots))
+    n = len(c) - 1
+    return QuasiPolynomial.from_terms([(float(a), order * (n - i)) for i, a in enumerate(c) if a != 0.0])
+
+
+@pytest.mark.parametrize("roots, order", [
+    ([-1 + 2j, -1 - 2j, -3.0], 1.0), ([-4 + 1j, -4 - 1j, -0.5 + 3j, -0.5 - 3j], 1.0),
+    ([0.5 + 1j, 0.5 - 1j], 0.5), ([-1 + 1j, -1 - 1j, -2.0], 0.8)])
+def test_the_pole_finder_keeps_every_simple_pole(roots, order):
+    """Simple zeros: every root on the principal sheet is kept (s = r^(1/order) for |arg r| < pi order; the
+    negative real axis, where integer-order roots also lie, is added by the caller)."""
+    import numpy as np
+
+    p = refpeak._coarse_poles(_expanded(roots, order))
+    want = [complex(r) ** (1 / order) for r in roots if abs(np.angle(complex(r))) < np.pi * order * (1 - 1e-12)]
+    assert p is not None and len(p) == len(want) > 0
+    for w in want:
+        assert np.min(np.abs(p - w)) <= 1e-9 * abs(w)

@@ -62,6 +62,25 @@ def dq_ds(q: QuasiPolynomial, s) -> np.ndarray:
     return out
 
 
+#: a pole whose rounding disc (:func:`rounding_radius`) is wider than this fraction of its modulus belongs to a
+#: root cluster (a multiplied-out multiple root): its location, and a residue there, are not determined
+CLUSTER_RADIUS = 1e-6
+
+
+def rounding_radius(q: QuasiPolynomial, z, dq, qz=0.0) -> np.ndarray:
+    """How far rounding of Q may move a zero ``z`` of it: ``(4 n eps sum |c| |z|^a + |Q(z)|) / |Q'(z)|`` (n terms;
+    ``dq`` = Q'(z), ``qz`` = Q(z) at the polished point). Vectorised over ``z``."""
+    z = np.atleast_1d(np.asarray(z, dtype=complex))
+    scale = sum(abs(t.coef) * np.abs(z) ** t.order for t in q.terms)
+    with np.errstate(divide="ignore", over="ignore"):
+        return (4 * len(q.terms) * 2.0**-53 * scale + np.abs(qz)) / np.maximum(np.abs(dq), 1e-300)
+
+
+def clustered(z, radius) -> np.ndarray:
+    """Which of the zeros ``z`` with rounding discs ``radius`` belong to a root cluster (CLUSTER_RADIUS)."""
+    return np.asarray(radius) > CLUSTER_RADIUS * np.maximum(np.abs(z), 1e-300)
+
+
 def w_polynomial(q: QuasiPolynomial, m: int, max_degree: int) -> np.ndarray:
     """Coefficients (highest power first) of ``P(w) = Q(s)`` with ``w = s**(1/m)``, orders rounded to 1/m."""
     degree = int(round(q.degree * m))
@@ -111,8 +130,8 @@ def closed_loop_poles(q: QuasiPolynomial, max_degree: int = 600, locate: bool = 
             # |Q(z)| at rounding level only says z is a root of a nearby polynomial; how far the
             # true root may be is that rounding over |Q'(z)|. A multiplied-out high-degree Q (a
             # root cluster) moves its roots by more than the root itself: not a pole we know.
-            radius = (4 * len(q.terms) * 2.0**-53 * scale + abs(qz)) / max(abs(complex(dq_ds(q, np.array([z]))[0])), 1e-300)
-            if radius > 1e-6 * max(abs(z), 1e-300):
+            radius = float(rounding_radius(q, z, dq_ds(q, np.array([z])), qz)[0])
+            if clustered(z, radius):
                 # a cluster (split multiple root): the linearised radius can miss the true root (and Newton
                 # drifts inside a cluster); the cluster's centroid is well determined, so the disc is widened
                 # to reach it (plus the linear radius)
@@ -121,7 +140,7 @@ def closed_loop_poles(q: QuasiPolynomial, max_degree: int = 600, locate: bool = 
                     radius += abs(z - complex(near.mean()))
             # the half-plane is undetermined only if the disc reaches the axis (|Re z| <= radius); a
             # location is needed to 1e-6 only when the caller asks for it
-            if not approx and radius > 1e-6 * max(abs(z), 1e-300) and (locate or abs(z.real) <= radius):
+            if not approx and clustered(z, radius) and (locate or abs(z.real) <= radius):
                 what = ("its half-plane is undetermined: the disc reaches the imaginary axis" if abs(z.real) <= radius
                         else "the location is needed here")
                 raise AnalysisError(
@@ -149,5 +168,5 @@ def closed_loop_poles(q: QuasiPolynomial, max_degree: int = 600, locate: bool = 
         elif not approx:
             raise AnalysisError(f"Newton polish of a closed-loop pole near {p:.6g} did not converge")
     s_arr, r_arr = np.array(out_s, dtype=complex), np.array(out_r, dtype=float)
-    clustered = bool(not approx and np.any(r_arr > 1e-6 * np.maximum(np.abs(s_arr), 1e-300)))
-    return Poles(s_arr, np.array(out_dq, dtype=complex), m, approx, r_arr, clustered)
+    return Poles(s_arr, np.array(out_dq, dtype=complex), m, approx, r_arr,
+                 bool(not approx and np.any(clustered(s_arr, r_arr))))

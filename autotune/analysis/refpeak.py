@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from autotune.analysis.invlap import OnRays, invert_with_poles
-from autotune.analysis.poles import closed_loop_poles, dq_ds, w_polynomial
+from autotune.analysis.poles import closed_loop_poles, clustered, dq_ds, rounding_radius, w_polynomial
 from autotune.errors import AnalysisError, ModelError
 from autotune.models.controllers import FOPID
 from autotune.models.fractional_tf import FractionalTF
@@ -219,11 +219,8 @@ def reference_peak(plant: FractionalTF, controller: FOPID, which: str = "setpoin
     step = _at0(num) / q0
     if not np.all(np.isfinite(res)) or np.any(dq == 0):
         return _fail("a repeated or unresolved pole")
-    if p.size:   # each pole's rounding disc (as closed_loop_poles): a root cluster's residues are not determined
-        qscale = np.array([sum(abs(t.coef) * abs(z) ** t.order for t in q.terms) for z in p])
-        radius = 4 * len(q.terms) * 2.0**-53 * qscale / np.abs(dq)
-        if np.any(radius > 1e-6 * np.maximum(np.abs(p), 1e-300)):
-            return _fail("a root cluster (a multiple pole split by rounding): its residues are not determined")
+    if p.size and np.any(clustered(p, rounding_radius(q, p, dq))):   # a root cluster's residues are not determined
+        return _fail("a root cluster (a multiple pole split by rounding): its residues are not determined")
     x0 = _initial_value(num, q)
 
     ev_nq = _evaluator(num, q)   # num and Q share log s and the powers
