@@ -134,10 +134,10 @@ def _progress(row: dict, out=sys.stdout, prefix: str = "") -> None:
 
 
 def run(cases, reference: bool = True, out=sys.stdout) -> list[dict]:
-    rows = []
+    rows, code = [], _code()
     for fam, label, expr, delay in cases:
         for family in ("pi", "fopi"):
-            rows.append(tune_case(fam, label, expr, delay, family, reference))
+            rows.append({**tune_case(fam, label, expr, delay, family, reference), "code": code})
             _progress(rows[-1], out)
     return rows
 

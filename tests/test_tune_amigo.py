@@ -42,3 +42,15 @@ def test_default_solver_certifies_within_half_a_percent_of_the_best(family, plan
     ref = tune(p, "multistart:LN_COBYLA", options=Options(max_evals=400, max_time_s=30))
     best = min([r.objective] + ([ref.objective] if ref.feasible else []))
     assert r.objective <= best * 1.005, (r.controller, r.objective, ref.controller, ref.objective)
+
+
+def test_the_sample_table_names_the_code_that_ran_it():
+    """The --sample rows carry the commit like --all's (the table said "before 2026-12-24 (not recorded)" for rows
+    it had just run)."""
+    import io
+
+    from benchmarks.amigo import _code, run, table
+
+    rows = run([c for c in batch() if c[:2] == ("P4", "n=3")], reference=False, out=io.StringIO())
+    assert [r["code"] for r in rows] == [_code()] * 2
+    assert f"Rows from runs on: {_code()} (2 tunes)." in table(rows, reference=False)
