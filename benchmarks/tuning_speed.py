@@ -13,6 +13,9 @@ repeats. Per process:
 4. the peer-workflow baseline (:mod:`benchmarks.peer_workflow`) for fopi and pi, and autotune's
    certificate of the baseline's answer.
 
+Apart from these, the CLI's start-up (:func:`startup`): fresh processes doing what ``autotune tune PROBLEM`` does
+before ``tune()`` starts (interpreter, imports, argument parsing, the problem file), the bytecode cache filled.
+
 ``python -m benchmarks.tuning_speed`` writes results/benchmarks/tuning_speed.md.
 """
 
@@ -38,6 +41,26 @@ CERTIFIED_OPTIMUM = {"fopi": 0.160274, "pi": 0.170606}
 OPTIMUM_DESIGN = {"fopi": (3.06246, 6.57071, 0.799715), "pi": (3.31779, 8.68507, 1.0)}
 TARGET_S = {"fopi": 0.15, "pi": 0.12}
 TARGET_CERT_MS = 20.0
+TARGET_STARTUP_S = 0.3
+#: what ``autotune tune PROBLEM`` runs before ``tune()`` (autotune.cli.commands.cmd_tune), timed by stage
+_STARTUP_PROBE = f"""
+import json, time
+t0 = time.perf_counter()
+import numpy
+t1 = time.perf_counter()
+import scipy.linalg, scipy.fft, scipy.special
+t2 = time.perf_counter()
+from autotune.cli import build_parser
+build_parser().parse_args(["tune", "{PROBLEM}"])
+from autotune.io.jsonout import dumps
+from autotune.io.problem_file import load_problem
+from autotune.solvers import get_solver
+from autotune.tune import tune
+load_problem("{PROBLEM}")
+get_solver("nlopt:LN_COBYLA").available()
+t3 = time.perf_counter()
+print(json.dumps({{"numpy_s": t1 - t0, "scipy_s": t2 - t1, "autotune_s": t3 - t2}}))
+"""
 #: this benchmark's first run (2026-12-15 20:56 UTC, load 6-11, commit 5dac403), for the record
 BEFORE_CERT = "447 ms fopi, 408 ms pi per certificate (wall)"
 REPEATS = 3
@@ -164,11 +187,51 @@ def run(repeats: int = REPEATS) -> list[dict]:
     return out
 
 
+def startup(repeats: int = REPEATS) -> list[dict]:
+    """The CLI's start-up, ``repeats`` fresh processes (after one that fills the bytecode cache, as a user's Python
+    does by default; this benchmark lets it even where the environment says PYTHONDONTWRITEBYTECODE): wall (the
+    whole child, interpreter included), CPU (the child's, from the parent's rusage) and the probe's stages."""
+    import resource
+
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env["PYTHONPATH"] = os.getcwd() + os.pathsep + os.environ.get("PYTHONPATH", "")
+    out = []
+    for i in range(repeats + 1):
+        c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        p = subprocess.run([sys.executable, "-c", _STARTUP_PROBE], capture_output=True, text=True, env=env,
+                           timeout=120)
+        wall = time.perf_counter() - t0
+        c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        if p.returncode != 0:
+            raise RuntimeError(f"start-up probe failed:\n{p.stderr[-3000:]}")
+        if i:   # the first fills the bytecode cache
+            out.append({"wall_s": wall, "load": os.getloadavg()[0],
+                        "cpu_s": (c1.ru_utime + c1.ru_stime) - (c0.ru_utime + c0.ru_stime),
+                        **json.loads(p.stdout.strip().splitlines()[-1])})
+    return out
+
+
+def startup_table(rows: list[dict]) -> list[str]:
+    wall = _med([r["wall_s"] for r in rows])
+    loads = [r["load"] for r in rows]
+    return ["", "## CLI start-up (a fresh process up to `tune()`: interpreter, imports, arguments, the problem file)",
+            "", "| median wall (s) | median CPU (s) | of it numpy (wall s) | scipy | autotune | target (wall) |",
+            "|---:|---:|---:|---:|---:|---|",
+            f"| {wall:.3f} | {_med([r['cpu_s'] for r in rows]):.3f} | {_med([r['numpy_s'] for r in rows]):.3f} | "
+            f"{_med([r['scipy_s'] for r in rows]):.3f} | {_med([r['autotune_s'] for r in rows]):.3f} | "
+            f"<= {TARGET_STARTUP_S:g} s: {'met' if wall <= TARGET_STARTUP_S else 'NOT met'} |",
+            "", f"Median of {len(rows)} processes with the bytecode cache filled, 1-min load {min(loads):.2f}-"
+            f"{max(loads):.2f}. Not imported on this path: scipy.optimize and .integrate, cvxpy, casadi, matplotlib, "
+            "python-control. scipy's own import (linalg, fft, special, with its array-API layer) is the largest "
+            "part."]
+
+
 def _med(xs):
     return statistics.median(xs)
 
 
-def table(runs: list[dict], total_s: float) -> str:
+def table(runs: list[dict], total_s: float, starts: list[dict] | None = None) -> str:
     from autotune.tune import tune
 
     default = inspect.signature(tune).parameters["solver"].default
@@ -254,6 +317,8 @@ def table(runs: list[dict], total_s: float) -> str:
             f"the baseline's own ISE is {abs(b['ise_claimed'] / CERTIFIED_OPTIMUM[fam] - 1):.1e} relative off the "
             f"certified optimum, its design is {'feasible' if b['feasible_certified'] else 'NOT feasible'} by the "
             f"certificate (certified ISE {b['ise_certified']:.6f}).")
+    if starts:
+        lines += startup_table(starts)
     lines += ["", "Wall times are what a user on this shared machine saw; CPU times (this process) are the load-"
               "independent cost. Per-metric rows are measured one metric at a time on distinct designs (they "
               "share no cache); "
@@ -265,7 +330,8 @@ def table(runs: list[dict], total_s: float) -> str:
 def main(repeats: int = REPEATS) -> str:
     t0 = time.perf_counter()
     runs = run(repeats)
-    text = table(runs, time.perf_counter() - t0)
+    starts = startup(repeats)
+    text = table(runs, time.perf_counter() - t0, starts)
     out = Path("results/benchmarks")
     out.mkdir(parents=True, exist_ok=True)
     (out / "tuning_speed.md").write_text(text)
