@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from autotune.analysis.frequency import analysis_band
+from autotune.analysis.frequency import analysis_band, decades
 from autotune.analysis.sbl import BoundaryCurve, boundary_curves, complex_root_boundary
 from autotune.analysis.sbl_raster import clip_segments
 from autotune.analysis.stability import closed_loop_stability
@@ -220,7 +220,7 @@ def _complex_root_samples(plant, lam, box) -> tuple[np.ndarray, np.ndarray]:
     n0, d0, delay = plant.split_delay()
     lo, hi = analysis_band(n0, d0, extra=[1.0])
     lo, hi = min(lo, 1e-4), max(hi, 1e4)
-    w = np.geomspace(lo, hi, int(400 * math.log10(hi / lo)))
+    w = np.geomspace(lo, hi, int(400 * decades(lo, hi)))
     if delay > 0:
         with np.errstate(all="ignore"):
             inv = 1.0 / np.abs(plant.freqresp(w))

@@ -7,6 +7,9 @@
 2. A loop whose L(jw) is real at every w (L a function of s^2 after cancellation, e.g. 0.005/s^2)
    listed a "phase crossover" at a root of Im L's rounding residue (~1e-18 coefficients).
 3. The parser's total work (term pairs over one expression) was unbounded: sums of long powers.
+4. A frequency band wider than the float range: breaks reach ~1e+-288 (terms of near-coincident orders with
+   coefficient ratios ~1e100, an FO-PID's s^lam and s^(mu + lam - 1) pieces), so ``hi / lo`` overflowed and the
+   grids built on ``log10(hi / lo)`` raised OverflowError (the derivative-family tune property, long profile).
 """
 
 from __future__ import annotations
@@ -226,3 +229,61 @@ def test_cluster_outside_the_contour_is_refused_not_guessed(fac, k):
     g = FractionalTF(n.num, d.num)
     with pytest.raises(AnalysisError, match="root cluster .* not determined in double precision"):
         reference_response(g, FOPID(kp=1.0, ki=1.0, lam=1.0), "setpoint", 20.0, 1e-2, signals=("y",))
+
+
+# ---- 4. bands wider than the float range ------------------------------------------------------------
+
+FOPID_1_S4 = FOPID(kp=20.0, ki=20.0, lam=0.9946577722821808, kd=5.0, mu=1.045742516008146, tf_s=0.02656287713712661)
+#: breaks at ~1e-285.7 and ~1e+285.7 rad/s: (1e-100 s^1.35, s) and (s, 1e-100 s^0.65)
+WIDE = "1 / (1e-100 s^1.35 + s + 1e-100 s^0.65 + 1)"
+
+
+def test_wide_band_regression_fopid_fastest_mode():
+    """The long profile's case (0419d73): the tuner's FO-PID design 20 + 20/s^0.99466 + 5 s^1.0457/(0.02656 s + 1)
+    on 1/(s + 4): its loop's band spans more than 308 decades; the step for the time-domain check raised
+    OverflowError."""
+    from autotune.analysis.frequency import analysis_band, decades
+    from autotune.analysis.metrics import metric_step_s
+    from autotune.analysis.timeresp import fastest_mode_rad_s
+    from autotune.models.controllers import loop
+
+    plant = parse_tf("1/(s + 4)")
+    L = loop(FOPID_1_S4, plant)
+    lo, hi = analysis_band(L.num.without_delay(), L.den.without_delay(), extra=[1.0])
+    assert hi / lo == math.inf and 308 < decades(lo, hi) < 620   # the class: the ratio is not a float
+    w = fastest_mode_rad_s(plant, FOPID_1_S4)
+    assert math.isfinite(w) and w > 0
+    h = metric_step_s(plant, FOPID_1_S4, 20.0, 1e-3)
+    assert 0 < h <= 1e-3
+
+
+def test_wide_band_class_every_grid_on_the_band_is_bounded():
+    """Every routine that lays a grid over a plant's or a loop's whole band, on a plant whose breaks reach
+    both ends of the float range: a bounded grid (10, 20, 40 or 400 per decade over ~577 decades) or the
+    routine's own typed error naming its limit, never OverflowError."""
+    from autotune.analysis import refpeak
+    from autotune.analysis.frequency import analysis_band, decades, log_grid
+    from autotune.analysis.sbl import boundary_curves
+    from autotune.analysis.timeresp import fastest_mode_rad_s
+    from autotune.errors import ModelError
+    from autotune.models.oustaloup import _oustaloup_pairs
+    from autotune.tune_starts import _complex_root_samples
+
+    plant = parse_tf(WIDE)
+    lo, hi = analysis_band(plant.num, plant.den, extra=[1.0])
+    assert hi / lo == math.inf and 570 < decades(lo, hi) < 580
+    grid = log_grid(lo, hi, 20)
+    assert grid.size == math.ceil(20 * decades(lo, hi)) and np.all(np.isfinite(grid))
+    assert grid[0] == pytest.approx(lo, rel=1e-12) and grid[-1] == pytest.approx(hi, rel=1e-12)
+    a, b = refpeak._panels(lo, hi, 4)
+    assert a.size == math.ceil(4 * decades(lo, hi)) and np.all(np.isfinite(b - a))
+    assert math.isfinite(fastest_mode_rad_s(plant, FOPID(kp=1.0, ki=1.0, lam=1.0)))
+    try:
+        curves = boundary_curves(plant, 1.0, per_decade=40)
+        assert curves and all(c.kp.size == c.ki.size <= 40 * 580 + 1 for c in curves)
+    except ModelError as exc:   # its sample limit, named
+        assert "limit" in str(exc)
+    kp, ki = _complex_root_samples(plant, 1.0, ((0.0, 10.0), (0.0, 10.0)))
+    assert kp.size == ki.size <= 400 * 580
+    zeros, poles = _oustaloup_pairs(0.5, 1e-200, 1e200, 5)
+    assert np.all(np.isfinite(zeros)) and np.all(np.isfinite(poles)) and poles[-1] < 1e200

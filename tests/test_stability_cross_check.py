@@ -69,3 +69,43 @@ def test_delay_loop_critical_gain():
     above = closed_loop_stability(G.series(FractionalTF.gain(k_crit * (1 + 1e-6))))
     assert below.stable and below.rhp_poles == 0
     assert not above.stable and above.rhp_poles == 2
+
+
+def test_matignon_backward_error_measures_the_residual():
+    """backward_error is |P(r)| / sum |c_k| |r|^k: ~1e-16 at the roots of a well-scaled polynomial, the relative
+    residual of a point that is not a root (computed in logs: a root 1e14 to the 47th power overflows a float)."""
+    from autotune.analysis.matignon import backward_error
+
+    c = np.poly([1.0, -2.0, 3.0 + 1j, 3.0 - 1j]).real
+    assert backward_error(c, np.roots(c)) < 1e-14
+    # w = 2 on w^2 - 1: |4 - 1| / (4 + 1)
+    assert backward_error(np.array([1.0, 0.0, -1.0]), np.array([2.0])) == pytest.approx(3.0 / 5.0, rel=1e-14)
+    assert backward_error(np.array([1.0, 0.0, -1.0]), np.array([0.0])) == 1.0
+    big = np.zeros(48)
+    big[[0, 47]] = 1.0                       # w^47 + 1: roots on the unit circle, powers of 1e14 not needed
+    assert backward_error(big, np.array([1e14])) == pytest.approx(1.0, rel=1e-12)
+
+
+@pytest.mark.parametrize("den", [
+    "1e-100 s^1.35 + s + 1e-100 s^0.65 + 1",     # np.roots gave w = 0 (residual 1): "unstable" beside a count of 0
+    "1e-120 s^2.5 + s^1.5 + 1e-90 s^0.5 + 1",
+    "1e-80 s^3 + s^2 + 1e-80 s + 1",
+])
+def test_matignon_declines_where_its_roots_are_not_the_polynomials(den):
+    """Characteristic polynomials in w whose coefficients span ~1e100: Matignon's verdict either agrees with the
+    argument principle or Matignon declines (AnalysisError, the count stands alone); never the contradiction
+    "stable: 0 closed-loop poles" beside "Matignon: unstable" that `autotune analyze` printed."""
+    from autotune.analysis.matignon import matignon as matignon_test
+    from autotune.errors import AnalysisError
+    from autotune.models import FOPID
+    from autotune.models.parse import parse_tf
+    from autotune.models.controllers import loop
+
+    L = loop(FOPID(kp=1.0, ki=1.0, lam=1.0), parse_tf(f"1 / ({den})"))
+    v = closed_loop_stability(L)
+    try:
+        r = matignon_test(characteristic(L))
+    except AnalysisError as exc:
+        assert "backward error" in str(exc) or "not determined" in str(exc)
+        return
+    assert r.stable == v.stable and r.rhp_poles == v.rhp_poles, (den, r.rhp_poles, v)

@@ -40,8 +40,15 @@ def _breaks(qp: QuasiPolynomial) -> np.ndarray:
 _LOG_FLOAT_MAX = math.log(1e300)
 
 
+def decades(lo: float, hi: float) -> float:
+    """``log10(hi / lo)`` for positive finite ends, also where the ratio overflows: the band of a loop whose
+    breaks reach both ends of the float range (up to ~1e+-303, e.g. near-coincident orders of an FO-PID's terms)
+    spans ~606 decades, and ``hi / lo`` is then inf (int(inf) raised OverflowError from the grids built on it)."""
+    return math.log10(hi) - math.log10(lo)
+
+
 def log_grid(w_lo: float, w_hi: float, per_decade: int = 40) -> np.ndarray:
-    n = max(int(np.ceil(np.log10(w_hi / w_lo) * per_decade)), 2)
+    n = max(int(np.ceil(decades(w_lo, w_hi) * per_decade)), 2)
     return np.logspace(np.log10(w_lo), np.log10(w_hi), n)
 
 
@@ -236,6 +243,21 @@ def function_loss(p: QuasiPolynomial, q: QuasiPolynomial) -> float:
     ratio = np.exp(np.clip(log_err - log_val, -700, 700))
     ratio = np.where(np.isfinite(ratio), ratio, np.inf)
     return float(ratio.max())
+
+
+def ratio_at_jw(n: QuasiPolynomial, d: QuasiPolynomial, w: np.ndarray) -> np.ndarray:
+    """``N(jw) / D(jw)`` of delay-free N, D; where the direct evaluation over- or underflows (not a finite
+    nonzero quotient: a band reaching w ~ 1e+-288 makes w^2 overflow), from the terms scaled by their largest
+    magnitude, so the quotient is right wherever it is itself a float (inf or 0 only where it is beyond)."""
+    w = np.asarray(w, dtype=float)
+    with np.errstate(all="ignore"):
+        out = n.at_jw(w) / d.at_jw(w)
+        bad = ~(np.isfinite(out) & (out != 0))
+        if bad.any() and not n.is_zero:
+            x = np.log(w[bad])
+            scaled = _scaled_at_log(n, x) / _scaled_at_log(d, x)
+            out[bad] = scaled * np.exp(_log_scale(n, x) - _log_scale(d, x))
+    return out
 
 
 def _log_scale(q: QuasiPolynomial, x: np.ndarray) -> np.ndarray:

@@ -36,6 +36,34 @@ class MatignonResult:
         return 1.0 / self.m
 
 
+#: the largest relative residual ``|P(r)| / sum |c_k| |r|^k`` a computed root may leave (a backward-stable root finder
+#: leaves ~degree x 1e-16 on a polynomial it can solve): beyond, the roots are not the polynomial's
+ROOT_BACKWARD_TOL = 1e-8
+
+
+def backward_error(coefs: np.ndarray, roots: np.ndarray) -> float:
+    """The largest ``|P(r)| / sum_k |c_k| |r|^k`` over ``roots`` (coefficients highest power first), in logs: the
+    powers of a root ~1e14 overflow. With coefficients spanning 1e100 (1e-100 w^47 + w^40 + ... + 1), the
+    companion matrix's eigenvalues include w = 0 (residual 1, the constant term): a verdict "unstable" beside
+    an argument-principle count of 0 from the same loop."""
+    c = np.asarray(coefs, dtype=float)
+    k = np.arange(c.size - 1, -1, -1, dtype=float)           # the power of each coefficient
+    keep = c != 0
+    c, k = c[keep], k[keep]
+    r = np.asarray(roots, dtype=complex)
+    zero = r == 0
+    worst = 1.0 if (zero.any() and k[-1] == 0) else 0.0      # P(0) = its constant term, the whole bound
+    r = r[~zero]
+    if r.size:
+        lr = np.log(r)
+        e = np.log(np.abs(c))[None, :] + k[None, :] * lr.real[:, None]
+        top = e.max(axis=1, keepdims=True)
+        terms = np.sign(c)[None, :] * np.exp(e - top + 1j * k[None, :] * lr.imag[:, None])
+        bound = np.exp(e - top).sum(axis=1)
+        worst = max(worst, float(np.max(np.abs(terms.sum(axis=1)) / bound)))
+    return worst
+
+
 def commensurate_m(orders, max_denominator: int = 100) -> int | None:
     """Smallest m with every order * m an integer (orders as exact as 1e-9), or None."""
     m = 1
@@ -68,6 +96,11 @@ def matignon(q: QuasiPolynomial, max_denominator: int = 100, max_degree: int = 4
     # Re s > 0 (np.roots gives them as exact zeros with arg 0): left out of the roots, and ``stable`` is False
     nz = np.nonzero(coefs)[0]
     roots = np.roots(coefs[: nz[-1] + 1]) if nz.size else np.empty(0, complex)
+    err = backward_error(coefs[: nz[-1] + 1], roots) if roots.size else 0.0
+    if not err <= ROOT_BACKWARD_TOL:
+        raise AnalysisError(f"Matignon's test: np.roots' roots of the degree-{roots.size} polynomial in w = s^(1/{m}) "
+                            f"are not its roots in double precision (backward error {err:.2g}: its coefficients span "
+                            "too many magnitudes); the argument-principle count stands alone")
     args = np.abs(np.angle(roots)) if roots.size else np.empty(0)
     threshold = math.pi / (2 * m)
     principal = roots[args < math.pi / m]

@@ -38,6 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from autotune.analysis.frequency import decades
 from autotune.analysis.invlap import OnRays, invert_with_poles
 from autotune.analysis.poles import closed_loop_poles, clustered, dq_ds, rounding_radius, w_polynomial
 from autotune.errors import AnalysisError, ModelError
@@ -168,7 +169,7 @@ def _sorted_unique(x: np.ndarray) -> np.ndarray:
 
 
 def _panels(lo: float, hi: float, per_decade: int = 4):
-    edges = np.geomspace(lo, hi, max(int(math.ceil(per_decade * math.log10(hi / lo))), 1) + 1)
+    edges = np.geomspace(lo, hi, max(int(math.ceil(per_decade * decades(lo, hi))), 1) + 1)
     return np.log(edges[:-1]), np.log(edges[1:])
 
 

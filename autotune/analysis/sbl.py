@@ -26,7 +26,7 @@ from autotune.analysis.lazy_scipy import ndimage   # loaded on first use, not at
 
 from autotune.analysis.brent import brent_root
 from autotune.analysis.few_terms import unit_terms, value_and_log_slope
-from autotune.analysis.frequency import analysis_band
+from autotune.analysis.frequency import analysis_band, decades
 from autotune.analysis.local_taylor import integer_coefs
 from autotune.analysis.sbl_raster import deepest_pixels, framed_polyline, raster_steps, rasterize
 from autotune.analysis.stability import closed_loop_stability
@@ -172,7 +172,7 @@ def _sample_grid(plant: FractionalTF, per_decade, w_delay_to: float | None = Non
     per_decade = _int_arg("per_decade", per_decade, 2, MAX_PER_DECADE)
     lo, hi = analysis_band(plant.num.without_delay(), plant.den, extra=[1.0])
     lo, hi = min(lo, 1e-4), max(hi, 1e4)
-    n = int(per_decade * math.log10(hi / lo))
+    n = int(per_decade * decades(lo, hi))
     delays = plant.num.delays()
     tau = delays[-1] if delays and delays[-1] > 0 else 0.0
     w_end = max(1e3 / tau, w_delay_to or 0.0) if tau else 0.0
@@ -189,7 +189,7 @@ def _check_samples(per_decade: int, lo: float, hi: float, n: int, w_end: float =
     if n > MAX_CURVE_SAMPLES:  # the band spans every break frequency: at most ~620 decades
         why = f" and the dead time's phase resolved up to w = {w_end:.4g} rad/s (where the window's gains reach)" \
             if w_end else ""
-        raise ModelError(f"per_decade {per_decade}: the boundary curve over {math.log10(hi / lo):.0f} decades of w"
+        raise ModelError(f"per_decade {per_decade}: the boundary curve over {decades(lo, hi):.0f} decades of w"
                          f"{why} needs {n} samples; the limit is {MAX_CURVE_SAMPLES} (narrow the window)")
 
 

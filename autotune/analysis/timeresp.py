@@ -175,7 +175,7 @@ def fastest_mode_rad_s(plant: FractionalTF, controller: FOPID) -> float:
     beyond, closed-loop poles sit on open-loop ones, which the stepping mode treats exactly). On a
     grid of 10 points per decade over :func:`analysis_band` (the next grid point is returned) and by
     the loop's own power law beyond it; 0 for a zero loop. About 0.2-1 ms (cached per loop)."""
-    from autotune.analysis.frequency import analysis_band
+    from autotune.analysis.frequency import analysis_band, decades, ratio_at_jw
 
     loop = open_loop(controller, plant)
     n, d = loop.num.without_delay(), loop.den.without_delay()
@@ -183,10 +183,10 @@ def fastest_mode_rad_s(plant: FractionalTF, controller: FOPID) -> float:
         return 0.0
     l_inf = _lead(n) / _lead(d) if abs(n.degree - d.degree) < 1e-12 else 0.0
     lo, hi = analysis_band(n, d, extra=[1.0])
-    w = np.geomspace(lo, hi, max(int(10 * math.log10(hi / lo)), 2) + 1)
+    w = np.geomspace(lo, hi, max(int(10 * decades(lo, hi)), 2) + 1)
     with np.errstate(all="ignore"):
-        mag = np.abs(n.at_jw(w) / d.at_jw(w) - l_inf)
-    above = np.nonzero(~(mag < 0.5))[0]           # NaN (overflow) counts as not small
+        mag = np.abs(ratio_at_jw(n, d, w) - l_inf)   # scaled where w^k overflows (a band past 1e+-154)
+    above = np.nonzero(~(mag < 0.5))[0]           # NaN counts as not small
     if above.size == 0:
         return 0.0
     i = int(above[-1])

@@ -210,9 +210,9 @@ class OustaloupApprox:
 def _oustaloup_pairs(f: float, lo: float, hi: float, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Oustaloup's corner frequencies for ``s**f`` on ``[lo, hi]``, ``k = -n..n``."""
     k = np.arange(-n, n + 1)
-    log_ratio = math.log(hi / lo)
-    zeros = lo * np.exp(log_ratio * (k + n + 0.5 * (1 - f)) / (2 * n + 1))
-    poles = lo * np.exp(log_ratio * (k + n + 0.5 * (1 + f)) / (2 * n + 1))
+    log_lo, log_ratio = math.log(lo), math.log(hi) - math.log(lo)   # in logs: hi / lo may overflow
+    zeros = np.exp(log_lo + log_ratio * (k + n + 0.5 * (1 - f)) / (2 * n + 1))
+    poles = np.exp(log_lo + log_ratio * (k + n + 0.5 * (1 + f)) / (2 * n + 1))
     return zeros, poles
 
 

@@ -171,6 +171,8 @@ def derivative_specs(draw):
 
 
 @settings(max_examples=n_examples(20, long=600, dev=3))
+@example(LoopCase("rational", num=((1.0, 0.0),), den=((1.0, 1.0), (4.0, 0.0)), delay_s=0.0, kp=1.0, ki=1.0, lam=1.0),
+         ("fopid", ()))   # long profile (0419d73): its FO-PID optimum's band spans > 308 decades (OverflowError)
 @given(loop_cases(kinds=KINDS), derivative_specs())
 def test_every_feasible_derivative_design_passes_an_independent_check(case, spec):
     """Issue 11: pid/fopid tunes pass the same independent checks (the loop is rational or FO either way); a
