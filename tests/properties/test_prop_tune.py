@@ -13,8 +13,9 @@ says feasible, the design is checked by other code paths:
 - ISE: the objective against an independent Parseval quadrature (scipy quad on log w) and
   against the time integral of e^2 (a lower bound over the horizon).
 
-Tuning costs ~1 s an example on a quiet machine (each tune capped at 40 evaluations and 8 s): the ci
-profile runs 200 examples, the long profile 3000 (not 10,000: that would take hours; stated in the report).
+Tuning costs ~1-2 s an example (each tune capped at 40 evaluations and 8 s): the ci profile runs 200 examples,
+the long profile 10,000 (~5 CPU-hours: run it sharded, ``--shards 33``, each shard kept as it ends; 3,060 ran on
+3fbbd3e at the earlier long count of 3,000).
 """
 
 from __future__ import annotations
@@ -138,7 +139,7 @@ def _ise_quad(L) -> float:
     return (total + float(f(-120.0)) / k_lo - float(f(120.0)) / k_hi) / math.pi
 
 
-@settings(max_examples=n_examples(200, long=3000, dev=5))
+@settings(max_examples=n_examples(200, long=10_000, dev=5))
 @given(loop_cases(kinds=KINDS), specs())
 @example(LoopCase("rational_delay", num=((10.0, 0.0),), den=((1.0, 1.0), (4.0, 0.0)), delay_s=0.01, kp=1.0, ki=1.0,
                   lam=1.0), ("fopi", (("overshoot_pct", "<=", 3.0),)))  # long profile: stepping at 1 ms said 3.0114 %
