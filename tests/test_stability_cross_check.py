@@ -74,7 +74,7 @@ def test_delay_loop_critical_gain():
 def test_matignon_backward_error_measures_the_residual():
     """backward_error is |P(r)| / sum |c_k| |r|^k: ~1e-16 at the roots of a well-scaled polynomial, the relative
     residual of a point that is not a root (computed in logs: a root 1e14 to the 47th power overflows a float)."""
-    from autotune.analysis.matignon import backward_error
+    from autotune.analysis.poles import backward_error
 
     c = np.poly([1.0, -2.0, 3.0 + 1j, 3.0 - 1j]).real
     assert backward_error(c, np.roots(c)) < 1e-14
@@ -109,3 +109,17 @@ def test_matignon_declines_where_its_roots_are_not_the_polynomials(den):
         assert "backward error" in str(exc) or "not determined" in str(exc)
         return
     assert r.stable == v.stable and r.rhp_poles == v.rhp_poles, (den, r.rhp_poles, v)
+
+
+def test_pole_finder_names_roots_that_are_not_the_polynomials():
+    """The same wide-coefficient loop in the pole finder (the reference response's modes): an AnalysisError that
+    says why (np.roots' backward error), not only "Newton polish near 0+0j did not converge"."""
+    from autotune.analysis.poles import closed_loop_poles
+    from autotune.errors import AnalysisError
+    from autotune.models import FOPID
+    from autotune.models.controllers import loop
+    from autotune.models.parse import parse_tf
+
+    L = loop(FOPID(kp=1.0, ki=1.0, lam=1.0), parse_tf("1 / (1e-100 s^1.35 + s + 1e-100 s^0.65 + 1)"))
+    with pytest.raises(AnalysisError, match="backward error"):
+        closed_loop_poles(characteristic(L))

@@ -36,34 +36,6 @@ class MatignonResult:
         return 1.0 / self.m
 
 
-#: the largest relative residual ``|P(r)| / sum |c_k| |r|^k`` a computed root may leave (a backward-stable root finder
-#: leaves ~degree x 1e-16 on a polynomial it can solve): beyond, the roots are not the polynomial's
-ROOT_BACKWARD_TOL = 1e-8
-
-
-def backward_error(coefs: np.ndarray, roots: np.ndarray) -> float:
-    """The largest ``|P(r)| / sum_k |c_k| |r|^k`` over ``roots`` (coefficients highest power first), in logs: the
-    powers of a root ~1e14 overflow. With coefficients spanning 1e100 (1e-100 w^47 + w^40 + ... + 1), the
-    companion matrix's eigenvalues include w = 0 (residual 1, the constant term): a verdict "unstable" beside
-    an argument-principle count of 0 from the same loop."""
-    c = np.asarray(coefs, dtype=float)
-    k = np.arange(c.size - 1, -1, -1, dtype=float)           # the power of each coefficient
-    keep = c != 0
-    c, k = c[keep], k[keep]
-    r = np.asarray(roots, dtype=complex)
-    zero = r == 0
-    worst = 1.0 if (zero.any() and k[-1] == 0) else 0.0      # P(0) = its constant term, the whole bound
-    r = r[~zero]
-    if r.size:
-        lr = np.log(r)
-        e = np.log(np.abs(c))[None, :] + k[None, :] * lr.real[:, None]
-        top = e.max(axis=1, keepdims=True)
-        terms = np.sign(c)[None, :] * np.exp(e - top + 1j * k[None, :] * lr.imag[:, None])
-        bound = np.exp(e - top).sum(axis=1)
-        worst = max(worst, float(np.max(np.abs(terms.sum(axis=1)) / bound)))
-    return worst
-
-
 def commensurate_m(orders, max_denominator: int = 100) -> int | None:
     """Smallest m with every order * m an integer (orders as exact as 1e-9), or None."""
     m = 1
@@ -89,7 +61,7 @@ def matignon(q: QuasiPolynomial, max_denominator: int = 100, max_degree: int = 4
     m = commensurate_m(q.orders, max_denominator)
     if m is None:
         raise AnalysisError(f"orders {q.orders} are not commensurate with a denominator <= {max_denominator}")
-    from autotune.analysis.poles import w_polynomial
+    from autotune.analysis.poles import ROOT_BACKWARD_TOL, backward_error, w_polynomial
 
     coefs = w_polynomial(q, m, max_degree)
     # roots at w = 0 (Q(0) = 0, a trailing zero coefficient) are the branch point s = 0, not a pole in

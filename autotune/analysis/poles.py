@@ -81,6 +81,34 @@ def clustered(z, radius) -> np.ndarray:
     return np.asarray(radius) > CLUSTER_RADIUS * np.maximum(np.abs(z), 1e-300)
 
 
+#: the largest relative residual ``|P(r)| / sum |c_k| |r|^k`` a computed root may leave (a backward-stable root finder
+#: leaves ~degree x 1e-16 on a polynomial it can solve): beyond, the roots are not the polynomial's
+ROOT_BACKWARD_TOL = 1e-8
+
+
+def backward_error(coefs: np.ndarray, roots: np.ndarray) -> float:
+    """The largest ``|P(r)| / sum_k |c_k| |r|^k`` over ``roots`` (coefficients highest power first), in logs: the
+    powers of a root ~1e14 overflow. With coefficients spanning 1e100 (1e-100 w^47 + w^40 + ... + 1), the
+    companion matrix's eigenvalues include w = 0 (residual 1, the constant term): a verdict "unstable" beside
+    an argument-principle count of 0 from the same loop (Matignon's test then declines)."""
+    c = np.asarray(coefs, dtype=float)
+    k = np.arange(c.size - 1, -1, -1, dtype=float)           # the power of each coefficient
+    keep = c != 0
+    c, k = c[keep], k[keep]
+    r = np.asarray(roots, dtype=complex)
+    zero = r == 0
+    worst = 1.0 if (zero.any() and k[-1] == 0) else 0.0      # P(0) = its constant term, the whole bound
+    r = r[~zero]
+    if r.size:
+        lr = np.log(r)
+        e = np.log(np.abs(c))[None, :] + k[None, :] * lr.real[:, None]
+        top = e.max(axis=1, keepdims=True)
+        terms = np.sign(c)[None, :] * np.exp(e - top + 1j * k[None, :] * lr.imag[:, None])
+        bound = np.exp(e - top).sum(axis=1)
+        worst = max(worst, float(np.max(np.abs(terms.sum(axis=1)) / bound)))
+    return worst
+
+
 def w_polynomial(q: QuasiPolynomial, m: int, max_degree: int) -> np.ndarray:
     """Coefficients (highest power first) of ``P(w) = Q(s)`` with ``w = s**(1/m)``, orders rounded to 1/m."""
     degree = int(round(q.degree * m))
@@ -166,7 +194,11 @@ def closed_loop_poles(q: QuasiPolynomial, max_degree: int = 600, locate: bool = 
                             "its half-plane is undetermined" if abs(out_s[k].real) <= out_r[k] else
                             "the modal sum here needs simple poles"))
         elif not approx:
-            raise AnalysisError(f"Newton polish of a closed-loop pole near {p:.6g} did not converge")
+            err = backward_error(coefs, w)
+            why = (f": np.roots' roots of the degree-{coefs.size - 1} polynomial in s^(1/{m}) are not its roots in double "
+                   f"precision (backward error {err:.2g}; its coefficients span too many magnitudes)"
+                   if not err <= ROOT_BACKWARD_TOL else "")
+            raise AnalysisError(f"Newton polish of a closed-loop pole near {p:.6g} did not converge{why}")
     s_arr, r_arr = np.array(out_s, dtype=complex), np.array(out_r, dtype=float)
     return Poles(s_arr, np.array(out_dq, dtype=complex), m, approx, r_arr,
                  bool(not approx and np.any(clustered(s_arr, r_arr))))
