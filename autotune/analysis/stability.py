@@ -36,7 +36,7 @@ import numpy as np
 from autotune.analysis import axis_zeros as az
 from autotune.analysis.axis_zeros import AXIS_TOL, axis_roots
 from autotune.analysis.expsum import positive_log_roots
-from autotune.analysis.frequency import needs_cells
+from autotune.analysis.frequency import decades, needs_cells
 from autotune.analysis.local_taylor import arg_change_log, cell_coefs
 from autotune.analysis.structured import value_at
 from autotune.analysis.matignon import MatignonResult, commensurate_m, matignon  # noqa: F401 (re-exported)
@@ -365,7 +365,7 @@ def _delayed_arg_increment_grid(n: QuasiPolynomial, d: QuasiPolynomial) -> tuple
         raise AnalysisError(f"dead time: tracking the phase of 1 + L up to {w_x:.3g} rad/s needs {n_lin:.3g} grid "
                             f"points (limit {MAX_DELAY_GRID}) with several delays in the loop")
     grid = np.unique(np.concatenate([
-        np.geomspace(w_lo, w_x, max(int(30 * math.log10(w_x / w_lo)), 8)),
+        np.geomspace(w_lo, w_x, max(int(30 * decades(w_lo, w_x)), 8)),
         np.linspace(w_lo, w_x, int(n_lin) + 2),
     ]))
     # high degree: Q(jw) = D(jw) (1 + L(jw)) with D from certified local Taylor cells, since D
