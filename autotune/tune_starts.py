@@ -31,9 +31,9 @@ from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 from autotune.analysis.frequency import analysis_band, decades
+from autotune.analysis.raster_cells import deepest_pixels, distance_to_barrier, label_cells
 from autotune.analysis.sbl import BoundaryCurve, boundary_curves, complex_root_boundary
 from autotune.analysis.sbl_raster import clip_segments
 from autotune.analysis.stability import closed_loop_stability
@@ -252,12 +252,12 @@ def _stable_mask(plant, lam, maps, box, n, tests_left):
         if c.kind == "infinite-root":
             ki = np.array([i0 - (i1 - i0), i1 + (i1 - i0)])
         _draw(barrier, fk(kp) * (n - 1), fi(ki) * (n - 1), budget)
-    labels, count = ndimage.label(~barrier)
+    labels, count = label_cells(~barrier)
     if count == 0:
         return np.zeros((n, n), bool), 0
-    depth = ndimage.distance_transform_edt(np.pad(~barrier, 1))[1:-1, 1:-1]
+    depth = distance_to_barrier(np.pad(~barrier, 1))[1:-1, 1:-1]
     area = np.bincount(labels.ravel(), minlength=count + 1)[1:]
-    top = ndimage.maximum_position(depth, labels, np.arange(1, count + 1))
+    top = deepest_pixels(depth, labels, count)
     stable = np.zeros(count + 1, bool)
     tests = 0
     axis = np.linspace(0.0, 1.0, n)
@@ -318,7 +318,7 @@ def _lam_starts(plant, lam, box, w, g_jw, spec, ise_terms, per_lam):
         return "closest", start, zoom
     feas = np.zeros_like(sub)
     feas[rows_s[ok], cols_s[ok]] = True
-    depth = ndimage.distance_transform_edt(np.pad(feas, 1))[1:-1, 1:-1]
+    depth = distance_to_barrier(np.pad(feas, 1))[1:-1, 1:-1]
     picks = []
     finite = ok & np.isfinite(obj)
     if finite.any():

@@ -48,8 +48,6 @@ import json, time
 t0 = time.perf_counter()
 import numpy
 t1 = time.perf_counter()
-import scipy.linalg, scipy.fft, scipy.special
-t2 = time.perf_counter()
 from autotune.cli import build_parser
 build_parser().parse_args(["tune", "{PROBLEM}"])
 from autotune.io.jsonout import dumps
@@ -59,7 +57,9 @@ from autotune.tune import tune
 load_problem("{PROBLEM}")
 get_solver("nlopt:LN_COBYLA").available()
 t3 = time.perf_counter()
-print(json.dumps({{"numpy_s": t1 - t0, "scipy_s": t2 - t1, "autotune_s": t3 - t2}}))
+import sys
+scipy_loaded = sorted(m for m in sys.modules if m.split(".")[0] == "scipy")
+print(json.dumps({{"numpy_s": t1 - t0, "autotune_s": t3 - t1, "scipy_modules": len(scipy_loaded)}}))
 """
 #: this benchmark's first run (2026-12-15 20:56 UTC, load 6-11, commit 5dac403), for the record
 BEFORE_CERT = "447 ms fopi, 408 ms pi per certificate (wall)"
@@ -216,15 +216,16 @@ def startup_table(rows: list[dict]) -> list[str]:
     wall = _med([r["wall_s"] for r in rows])
     loads = [r["load"] for r in rows]
     return ["", "## CLI start-up (a fresh process up to `tune()`: interpreter, imports, arguments, the problem file)",
-            "", "| median wall (s) | median CPU (s) | of it numpy (wall s) | scipy | autotune | target (wall) |",
+            "", "| median wall (s) | median CPU (s) | of it numpy (wall s) | autotune and the rest | scipy modules "
+            "loaded | target (wall) |",
             "|---:|---:|---:|---:|---:|---|",
             f"| {wall:.3f} | {_med([r['cpu_s'] for r in rows]):.3f} | {_med([r['numpy_s'] for r in rows]):.3f} | "
-            f"{_med([r['scipy_s'] for r in rows]):.3f} | {_med([r['autotune_s'] for r in rows]):.3f} | "
+            f"{_med([r['autotune_s'] for r in rows]):.3f} | {max(r['scipy_modules'] for r in rows)} | "
             f"<= {TARGET_STARTUP_S:g} s: {'met' if wall <= TARGET_STARTUP_S else 'NOT met'} |",
             "", f"Median of {len(rows)} processes with the bytecode cache filled, 1-min load {min(loads):.2f}-"
-            f"{max(loads):.2f}. Not imported on this path: scipy.optimize and .integrate, cvxpy, casadi, matplotlib, "
-            "python-control. scipy's own import (linalg, fft, special, with its array-API layer) is the largest "
-            "part."]
+            f"{max(loads):.2f}. Not imported on this path: scipy (none of its modules: the tune of the seed problem "
+            "needs none either, a test says so), cvxpy, casadi, matplotlib, python-control. Until 11c5d1e this path "
+            "imported scipy.linalg, .fft, .special and .ndimage: 0.29 s of the 0.62 s for the first three alone."]
 
 
 def _med(xs):

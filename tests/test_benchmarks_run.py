@@ -27,3 +27,16 @@ def test_one_tuning_speed_process_runs_and_finds_the_seed_optima():
     for t in res["tunes"]:
         assert t["feasible"], t
         assert abs(t["ise"] / best[t["family"]] - 1) < 1e-5, t
+
+
+def test_the_startup_probe_runs_and_loads_no_scipy(monkeypatch):
+    """The CLI start-up probe (fresh processes, as ``autotune tune`` starts) runs on this code, and its table
+    reports what it measured: the stages and the count of scipy modules loaded (none)."""
+    monkeypatch.chdir(ROOT)
+    from benchmarks.tuning_speed import startup, startup_table
+
+    rows = startup(repeats=1)
+    assert len(rows) == 1 and rows[0]["scipy_modules"] == 0, rows
+    assert 0 < rows[0]["numpy_s"] < rows[0]["wall_s"] and 0 < rows[0]["autotune_s"] < rows[0]["wall_s"]
+    table = "\n".join(startup_table(rows))
+    assert "| 0 |" in table and "CLI start-up" in table

@@ -220,12 +220,14 @@ def test_modal_and_expm_propagation_agree(monkeypatch):
 
 
 def test_pade_expm_matches_scipy():
+    from autotune.analysis import matrices
+
     rng = np.random.default_rng(3)
     mats = [relay_mod._ExactLoop(FractionalTF.from_terms([(1, 0)], [(1, 3), (3, 2), (3, 1), (1, 0)])).m,
             np.array([[-1333.96, -975.7, 1.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]]), rng.standard_normal((4, 4))]
     taus = np.array([0.0, 1e-9, 1e-3, 0.37, 2.0, 10.0])
     for m in mats:
-        mine = relay_mod._expm(m[None] * taus[:, None, None])
+        mine = matrices.expm(m[None] * taus[:, None, None])   # the stack the relay's loop propagates by
         for e, t in zip(mine, taus):
             ref = expm(m * t)
             assert np.abs(e - ref).max() <= 1e-12 * max(1.0, np.abs(ref).max())

@@ -2,7 +2,8 @@
 
 - Inside ``evaluate`` and ``tune`` every loaded BLAS runs one thread (small matrices: more threads only
   spin when another core is busy); outside, the caller's setting is untouched, also after an error.
-- ``import autotune.tune`` (the tune path) does not load cvxpy, casadi, matplotlib or python-control.
+- ``import autotune.tune`` (the tune path) does not load cvxpy, casadi, matplotlib or python-control, and a
+  certified tune of the seed problem loads no scipy module.
 """
 
 from __future__ import annotations
@@ -101,11 +102,21 @@ def test_import_tune_loads_no_heavy_library():
     assert out.stdout.strip() == "", f"import autotune.tune loaded: {out.stdout.strip()}"
 
 
-def test_import_tune_loads_no_scipy_optimize_or_integrate():
-    """The search and the certificate do not need scipy.optimize (the solvers import it when used)
-    nor scipy.integrate at import time."""
-    code = ("import sys, autotune.tune, autotune.evaluation; "
-            "print(','.join(m for m in ('scipy.optimize', 'scipy.integrate') if m in sys.modules))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+def test_a_certified_tune_of_the_seed_problem_loads_no_scipy():
+    """The CLI's imports, then the search, the SBL starts and the certificate of the seed problem for fopi and pi
+    need no scipy module at all (scipy.ndimage alone costs ~0.3 s of a fresh process to import: the raster cells
+    are numpy's, :mod:`autotune.analysis.raster_cells`; FFTs numpy's, the matrix exponential and gamma functions
+    :mod:`autotune.analysis.special`)."""
+    code = ("import sys; from autotune.cli import build_parser; "
+            "build_parser().parse_args(['tune', 'problems/dc_motor_table1.toml']); "
+            "from autotune.io.problem_file import load_problem; from autotune.tune import tune; "
+            "import autotune.evaluation; p = load_problem('problems/dc_motor_table1.toml'); "
+            "before = sorted(m for m in sys.modules if m.split('.')[0] == 'scipy'); "
+            "rs = [tune(p, family=f) for f in ('fopi', 'pi')]; "
+            "print(all(r.feasible for r in rs), ','.join(before), "
+            "','.join(m for m in sys.modules if m.split('.')[0] == 'scipy'))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "", f"import autotune.tune loaded: {out.stdout.strip()}"
+    feasible, *loaded = out.stdout.split(" ")
+    assert feasible == "True"
+    assert [x.strip() for x in loaded] == ["", ""], f"scipy modules loaded: {out.stdout.strip()}"

@@ -29,8 +29,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.special import rgamma
 
+from autotune.analysis.special import rgamma
 from autotune.errors import AnalysisError
 from autotune.models.controllers import FOPID
 from autotune.models.fractional_tf import FractionalTF

@@ -1,4 +1,4 @@
-"""scipy.optimize, scipy.integrate and scipy.ndimage, loaded when first called, not when autotune is imported.
+"""scipy.optimize and scipy.integrate, loaded when first called, not when autotune is imported.
 
 ``import autotune.tune`` (and the CLI's start-up) need none of them: scipy.optimize is ~70 ms and
 scipy.integrate ~100 ms of CPU on a fresh process. These stand-ins have the signatures of the scipy
@@ -33,14 +33,4 @@ def integration_warning() -> type:
     return IntegrationWarning
 
 
-class _Ndimage:
-    def __getattr__(self, name):
-        from scipy import ndimage
-
-        return getattr(ndimage, name)
-
-
-#: ``scipy.ndimage``, imported on first attribute access
-ndimage = _Ndimage()
-
-__all__ = ["brentq", "minimize_scalar", "quad", "integration_warning", "ndimage"]
+__all__ = ["brentq", "minimize_scalar", "quad", "integration_warning"]

@@ -28,10 +28,9 @@ from collections import deque, namedtuple
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import matrix_balance
-from scipy.optimize import brentq
-from scipy.signal import tf2ss
 
+from autotune.analysis.brent import brent_root as brentq   # scipy.optimize.brentq's iteration, to the bit
+from autotune.analysis.matrices import balance, controllable_form, expm
 from autotune.errors import AnalysisError, ModelError, finite_real
 from autotune.analysis.tuning_rules import RULE_NAMES, derivative_rules, tuning_rules
 from autotune.models.controllers import FOPID
@@ -170,33 +169,6 @@ class RelayResult:
 
 
 # ----- exact simulator for rational plants with dead time ---------------------------
-_PADE13 = (64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353796428800.0, 129060195264000.0,
-           10559470521600.0, 670442572800.0, 33522128640.0, 1323241920.0, 40840800.0, 960960.0, 16380.0, 182.0, 1.0)
-
-
-def _mm(x, y):
-    return np.einsum("...ij,...jk->...ik", x, y)
-
-
-def _expm(ms: np.ndarray) -> np.ndarray:
-    """``expm`` of a stack of small matrices: Pade(13) with scaling and squaring (Higham, SIAM J.
-    Matrix Anal. Appl. 26, 2005), scaled per matrix; einsum, not small-matrix BLAS calls."""
-    norm = np.abs(ms).sum(axis=-2).max(axis=-1)
-    sq = np.ceil(np.log2(np.maximum(norm, 1e-300) / 5.371920351148152)).clip(0).astype(int)
-    a = ms / (2.0 ** sq)[:, None, None]
-    a2 = _mm(a, a)
-    a4 = _mm(a2, a2)
-    a6 = _mm(a4, a2)
-    b, eye = _PADE13, np.eye(ms.shape[-1])
-    u = _mm(a, _mm(a6, b[13] * a6 + b[11] * a4 + b[9] * a2) + b[7] * a6 + b[5] * a4 + b[3] * a2 + b[1] * eye)
-    v = _mm(a6, b[12] * a6 + b[10] * a4 + b[8] * a2) + b[6] * a6 + b[4] * a4 + b[2] * a2 + b[0] * eye
-    r = np.linalg.solve(v - u, v + u)
-    r[:, -1, :] = np.where(np.any(ms[:, -1, :], axis=-1)[:, None], r[:, -1, :], eye[-1])  # exact input row
-    for i in range(int(sq.max(initial=0))):
-        r = np.where((sq > i)[:, None, None], _mm(r, r), r)
-    return r
-
-
 def _poly(qp) -> np.ndarray:
     deg = int(round(qp.degree))
     c = np.zeros(deg + 1)
@@ -211,7 +183,7 @@ class _ExactLoop:
     With distinct eigenvalues and a well-conditioned eigenvector matrix (the seed plant)
     x is modal and ``xi_i(tau) = e^{l_i tau} xi_i + expm1(l_i tau)/l_i b_i u``: the matrix
     exponential of ``[[A, B], [0, 0]]`` written out elementwise (no small-matrix BLAS
-    calls, which stall under thread contention). Else :func:`_expm` of it.
+    calls, which stall under thread contention). Else :func:`expm` of it.
     """
 
     def __init__(self, plant: FractionalTF):
@@ -221,9 +193,9 @@ class _ExactLoop:
             raise ModelError("relay test: the plant is improper (numerator degree above denominator degree)")
         n = den.size - 1
         if n > 0:
-            a, b, c, d = tf2ss(num, den)
-            a, tm = matrix_balance(a, permute=False, separate=False)
-            b, c = np.linalg.solve(tm, b), c @ tm
+            a, b, c, d = controllable_form(num, den)
+            a, scale = balance(a)
+            b, c = b / scale[:, None], c * scale[None, :]
         else:
             a, b, c, d = np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[num[-1] / den[-1]]])
         self.d = float(d[0, 0]) if np.size(d) else 0.0
@@ -260,7 +232,7 @@ class _ExactLoop:
         """States at offsets ``taus`` (columns)."""
         taus = np.asarray(taus, dtype=float)
         if not self.modal:
-            return np.einsum("kij,j->ik", _expm(self.m[None] * taus[:, None, None]), z0)
+            return np.einsum("kij,j->ik", expm(self.m[None] * taus[:, None, None]), z0)
         lam = self.lam[:, None]
         lt = lam * taus[None, :]
         safe = np.where(lam == 0, 1.0, lam)

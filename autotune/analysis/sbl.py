@@ -22,13 +22,13 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
-from autotune.analysis.lazy_scipy import ndimage   # loaded on first use, not at import
 
 from autotune.analysis.brent import brent_root
 from autotune.analysis.few_terms import unit_terms, value_and_log_slope
 from autotune.analysis.frequency import analysis_band, decades
 from autotune.analysis.local_taylor import integer_coefs
-from autotune.analysis.sbl_raster import deepest_pixels, framed_polyline, raster_steps, rasterize
+from autotune.analysis.raster_cells import deepest_pixels, distance_to_barrier, label_cells
+from autotune.analysis.sbl_raster import framed_polyline, raster_steps, rasterize
 from autotune.analysis.stability import closed_loop_stability
 from autotune.analysis.threads import blas_single_threaded
 from autotune.errors import AnalysisError, ModelError
@@ -575,11 +575,11 @@ def stability_region(
     barrier = np.zeros((n, n), dtype=bool)
     for u, v in polylines:
         rasterize(barrier, u, v)
-    labels, count = ndimage.label(~barrier)
+    labels, count = label_cells(~barrier)
     if count > MAX_CELLS:  # each cell costs an exact stability test
         raise AnalysisError(f"the boundaries cut the window into {count} cells at resolution {n}; the limit is "
                             f"{MAX_CELLS} (each is labelled by an exact test): narrow the window or lower resolution")
-    depth = ndimage.distance_transform_edt(np.pad(~barrier, 1))[1:-1, 1:-1]
+    depth = distance_to_barrier(np.pad(~barrier, 1))[1:-1, 1:-1]
     kp_axis, ki_axis = np.linspace(k0, k1, n), np.linspace(i0, i1, n)
     deepest = deepest_pixels(depth, labels, count)
     area = np.bincount(labels.ravel(), minlength=count + 1)[1:] / labels.size

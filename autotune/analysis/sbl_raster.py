@@ -1,12 +1,10 @@
-"""Drawing boundary curves into the (Kp, Ki) raster and finding each cell's deepest pixel (the SBL's cells)."""
+"""Drawing boundary curves into the (Kp, Ki) raster (the SBL's cells: :mod:`autotune.analysis.raster_cells`)."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
-
-from autotune.analysis.lazy_scipy import ndimage   # loaded on first use, not at import
 
 
 def clip_to_box(u: np.ndarray, v: np.ndarray, lo: tuple[float, float], hi: tuple[float, float]):
@@ -73,19 +71,6 @@ def rasterize(barrier: np.ndarray, u: np.ndarray, v: np.ndarray) -> None:
         vv = np.rint(va[j] + t * dv[j]).astype(int)
         ok = (uu >= 0) & (uu < n_cols) & (vv >= 0) & (vv < n_rows)
         barrier[vv[ok], uu[ok]] = True
-
-
-def deepest_pixels(depth: np.ndarray, labels: np.ndarray, count: int) -> list[tuple[int, int]]:
-    """(row, col) of each cell's deepest pixel, the first in row-major order on ties: one pass, not one per cell."""
-    if count == 0:
-        return []
-    top = np.zeros(count + 1)
-    top[1:] = ndimage.maximum(depth, labels, np.arange(1, count + 1))
-    flat = labels.ravel()
-    at_top = np.nonzero((flat > 0) & (depth.ravel() == top[flat]))[0]
-    _, first = np.unique(flat[at_top], return_index=True)
-    rows, cols = np.unravel_index(at_top[first], labels.shape)
-    return list(zip(rows.tolist(), cols.tolist()))
 
 
 def raster_steps(u: np.ndarray, v: np.ndarray, n: int) -> int:

@@ -36,11 +36,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import fft as sfft
-from scipy.linalg import expm
-from scipy.special import binom, gamma
 
 from autotune.analysis.plant_cache import kernel_cache
+from autotune.analysis.matrices import controllable_form, expm
+from autotune.analysis.special import binom
 from autotune.analysis.unstable_weighting import grows, weighted_solve
 from autotune.errors import AnalysisError, ModelError
 from autotune.models.controllers import FOPID
@@ -122,7 +121,7 @@ def _second_difference_power(a: float, m: np.ndarray, m_series: int = 64) -> np.
 def fractional_integral_kernels(lam: float, h: float, n: int) -> tuple[np.ndarray, np.ndarray]:
     """``(k, kappa0)`` of ``s**-lam`` (lam > 0) on n + 1 samples of step h."""
     a = lam + 1.0
-    scale = h**lam / gamma(lam + 2.0)
+    scale = h**lam / math.gamma(lam + 2.0)
     k = np.empty(n + 1)
     k[0] = scale
     m = np.arange(1, n + 1)
@@ -130,7 +129,7 @@ def fractional_integral_kernels(lam: float, h: float, n: int) -> tuple[np.ndarra
     kappa0 = np.zeros(n + 1)
     # kappa0_n = h^lam [n^lam / Gamma(lam+1) - (n^a - (n-1)^a) / Gamma(lam+2)]
     nn = m.astype(float)
-    kappa0[1:] = h**lam * (nn**lam / gamma(lam + 1.0) - (nn**a - (nn - 1) ** a) / gamma(lam + 2.0))
+    kappa0[1:] = h**lam * (nn**lam / math.gamma(lam + 1.0) - (nn**a - (nn - 1) ** a) / math.gamma(lam + 2.0))
     return k, kappa0
 
 
@@ -149,17 +148,8 @@ def _state_space(plant: FractionalTF):
     num = np.zeros(nd + 1)
     for t in n0.terms:
         num[nd - int(round(t.order))] += t.coef
-    num, den = num / den[0], den / den[0]
-    d_direct = num[0]
-    b = num[1:] - d_direct * den[1:]
-    A = np.zeros((nd, nd))
-    if nd:
-        A[0, :] = -den[1:]
-        A[1:, :-1] = np.eye(nd - 1)
-    B = np.zeros((nd, 1))
-    if nd:
-        B[0, 0] = 1.0
-    C = b.reshape(1, nd)
+    A, B, C, D = controllable_form(num, den)
+    d_direct = D[0, 0]
     return A, B, C, float(d_direct), float(delay)
 
 
@@ -266,10 +256,8 @@ def plant_kernels(plant: FractionalTF, h: float, n: int) -> tuple[np.ndarray, np
 
 def _conv(a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
     """First n coefficients of the product of two series (FFT)."""
-    size = sfft.next_fast_len(len(a[:n]) + len(b[:n]) - 1, real=True)
-    fa = sfft.rfft(a[:n], size, workers=_workers(size))
-    fb = sfft.rfft(b[:n], size, workers=_workers(size))
-    return sfft.irfft(fa * fb, size, workers=_workers(size))[:n]
+    size = fast_len(len(a[:n]) + len(b[:n]) - 1)
+    return _irfft(_rfft(a[:n], size) * _rfft(b[:n], size), size)[:n]
 
 
 def series_inverse(a: np.ndarray, n: int) -> np.ndarray:
@@ -287,22 +275,51 @@ def series_inverse(a: np.ndarray, n: int) -> np.ndarray:
     half = 1
     while half < n:
         m = min(2 * half, n)
-        size = sfft.next_fast_len(m, real=True) if m > 64 else m
+        size = fast_len(m) if m > 64 else m
         # cyclic length must be >= m; products have degree < 1.5 m, wrap-around below m/2
-        size = max(size, m)
-        fb = sfft.rfft(b[:half], size, workers=_workers(size))
-        ab = sfft.irfft(sfft.rfft(a[:m], size, workers=_workers(size)) * fb, size, workers=_workers(size))
+        fb = _rfft(b[:half], size)
+        ab = _irfft(_rfft(a[:m], size) * fb, size)
         t = np.zeros(size)
         t[half:m] = -ab[half:m]
-        corr = sfft.irfft(sfft.rfft(t, size, workers=_workers(size)) * fb, size, workers=_workers(size))
+        corr = _irfft(_rfft(t, size) * fb, size)
         b[half:m] = corr[half:m]
         half = m
     return b
 
 
-def _workers(size: int) -> int:
-    """Threads pay off only for large transforms."""
-    return -1 if size > 1 << 16 else 1
+#: transforms longer than this use scipy.fft with threads (imported then: the search's grids never reach it)
+THREADED_FFT_SIZE = 1 << 16
+
+
+def _rfft(x: np.ndarray, size: int) -> np.ndarray:
+    if size > THREADED_FFT_SIZE:
+        from scipy import fft as sfft
+
+        return sfft.rfft(x, size, workers=-1)
+    return np.fft.rfft(x, size)
+
+
+def _irfft(f: np.ndarray, size: int) -> np.ndarray:
+    if size > THREADED_FFT_SIZE:
+        from scipy import fft as sfft
+
+        return sfft.irfft(f, size, workers=-1)
+    return np.fft.irfft(f, size)
+
+
+def fast_len(n: int) -> int:
+    """The smallest 5-smooth integer (2^a 3^b 5^c) >= n: a length the FFT takes fast (``next_fast_len``)."""
+    best = 1 << max(n - 1, 0).bit_length()   # the next power of 2
+    p5 = 1
+    while p5 < best:
+        p35 = p5
+        while p35 < best:
+            q = p35 << max(0, (n - 1) // p35).bit_length()   # p35 * 2^k, the first >= n
+            if q >= n:
+                best = min(best, q)
+            p35 *= 3
+        p5 *= 5
+    return best
 
 
 class _Spectra:
@@ -310,13 +327,13 @@ class _Spectra:
 
     def __init__(self, n: int):
         self.n = n
-        self.size = sfft.next_fast_len(2 * n - 1, real=True)
+        self.size = fast_len(2 * n - 1)
 
     def spec(self, x: np.ndarray) -> np.ndarray:
-        return sfft.rfft(x[: self.n], self.size, workers=_workers(self.size))
+        return _rfft(x[: self.n], self.size)
 
     def back(self, f: np.ndarray) -> np.ndarray:
-        return sfft.irfft(f, self.size, workers=_workers(self.size))[: self.n]
+        return _irfft(f, self.size)[: self.n]
 
 
 # ----- the loop ---------------------------------------------------------------------------------
@@ -466,15 +483,27 @@ def _well_posed(one_plus_l_inf: float, l_inf: float) -> float:
     return one_plus_l_inf
 
 
-#: grids of at most this many samples are solved directly (np.convolve and a triangular Toeplitz solve): the
-#: ~50 FFT calls of the power-series route cost ~0.3 ms of dispatch there (the search's peak-|u| window)
+#: grids of at most this many samples are solved directly (np.convolve, no FFT): the ~50 FFT calls of the
+#: power-series route cost ~0.3 ms of dispatch there (the search's peak-|u| window)
 DIRECT_MAX_SAMPLES = 256
+
+
+def _series_inverse_direct(a: np.ndarray, n: int) -> np.ndarray:
+    """:func:`series_inverse` with exact (direct) convolutions: the triangular Toeplitz system ``A x = b`` is
+    ``x = A^-1 b``, ``A^-1`` the series inverse (Newton's iteration, log2(n) rounds)."""
+    b = np.empty(n)
+    b[0] = 1.0 / a[0]
+    half = 1
+    while half < n:
+        m = min(2 * half, n)
+        t = np.convolve(a[:m], b[:half])[half:m]   # 1 - a b vanishes below half
+        b[half:m] = -np.convolve(b[:half], t)[: m - half]
+        half = m
+    return b
 
 
 def _solve_linear_direct(kg, cg, kc, cc, kp, ki, r, d, dout, km, cm):
     """:func:`_solve_linear` for short grids, the same equations without FFTs (agree to rounding)."""
-    from scipy.linalg import solve_triangular, toeplitz
-
     n = len(r)
 
     def conv(a, b):
@@ -486,7 +515,7 @@ def _solve_linear_direct(kg, cg, kc, cc, kp, ki, r, d, dout, km, cm):
     A = kp * kg[:n] + ki * conv(kg, kc) + km[:n]   # A e = rhs with A = 1 + kg * (kp + ki kc) + km
     A[0] += 1.0
     rhs = r - dout - conv(kg, d + ki * e0 * cc) - cg[:n] * (u0 + d[0]) - cm[:n] * e0
-    e = solve_triangular(toeplitz(A, np.zeros(n)), rhs, lower=True, check_finite=False)
+    e = conv(_series_inverse_direct(A, n), rhs)
     u = kp * e + ki * (conv(kc, e) + cc[:n] * e[0])
     y = conv(kg, u + d) + cg[:n] * (u[0] + d[0]) + conv(km, e) + cm[:n] * e[0] + dout
     return y, u, e

@@ -369,7 +369,7 @@ def _initial_value(num: QuasiPolynomial, q: QuasiPolynomial) -> float:
     lead_q = sum(t.coef for t in q.terms if t.order == q.degree)
     a = num.degree - q.degree
     if a > 1e-12:
-        from scipy.special import rgamma
+        from autotune.analysis.special import rgamma
 
         g = 1.0 if abs(a - round(a)) < 1e-12 else float(rgamma(1.0 - a))
         return math.copysign(math.inf, lead_n / lead_q * g)
