@@ -84,8 +84,8 @@ def test_grouped_evaluation_equals_the_terms_to_rounding(ts, pts):
     assert np.array_equal(np.isfinite(got), np.isfinite(want))
     # the bound: no cancellation, and e^{-s tau}'s phase |s| tau known to its own rounding (both methods share it)
     with np.errstate(all="ignore"):
-        scale = sum(abs(t.coef) * np.abs(s) ** t.order * np.exp(-s.real * t.delay_s) * (1.0 + np.abs(s) * t.delay_s)
-                    for t in q.terms)
+        scale = sum((abs(t.coef) * np.abs(s) ** t.order * np.exp(-s.real * t.delay_s) * (1.0 + np.abs(s) * t.delay_s)
+                     for t in q.terms), np.zeros(s.shape))   # (terms that cancel: the zero quasi-polynomial)
     ok = np.isfinite(want) & np.isfinite(scale)
     assert np.all(np.abs(got[ok] - want[ok]) <= 1e-13 * scale[ok] + 1e-300)
     mp.mp.dps = 40
@@ -126,8 +126,8 @@ def test_on_rays_equals_the_values_on_the_grid(ts, times):
     got, want = q.on_rays(inv, row), q(s)
     assert got.shape == s.shape and np.array_equal(np.isfinite(got), np.isfinite(want))
     with np.errstate(all="ignore"):
-        scale = sum(abs(t.coef) * np.abs(s) ** t.order * np.exp(-s.real * t.delay_s) * (1.0 + np.abs(s) * t.delay_s)
-                    for t in q.terms)
+        scale = sum((abs(t.coef) * np.abs(s) ** t.order * np.exp(-s.real * t.delay_s) * (1.0 + np.abs(s) * t.delay_s)
+                     for t in q.terms), np.zeros(s.shape))   # (terms that cancel: the zero quasi-polynomial)
     ok = np.isfinite(want) & np.isfinite(scale)
     assert np.all(np.abs(got[ok] - want[ok]) <= 1e-13 * scale[ok])
 

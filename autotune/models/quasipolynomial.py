@@ -259,10 +259,14 @@ class QuasiPolynomial:
 
     def shift(self, order: float = 0.0, delay_s: float = 0.0) -> "QuasiPolynomial":
         """Multiply by ``s**order * exp(-s delay_s)``."""
+        if order == 0.0 and delay_s == 0.0:
+            return self   # immutable: the same terms
         return QuasiPolynomial.from_terms((t.coef, t.order + order, t.delay_s + delay_s) for t in self.terms)
 
     def without_delay(self) -> "QuasiPolynomial":
         """The same terms with every delay set to zero (terms may merge)."""
+        if not self.has_delay:
+            return self   # immutable: nothing to drop
         return QuasiPolynomial.from_terms((t.coef, t.order) for t in self.terms)
 
     # ----- evaluation ------------------------------------------------------------
