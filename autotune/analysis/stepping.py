@@ -37,8 +37,8 @@ import math
 
 import numpy as np
 
-from autotune.analysis.plant_cache import kernel_cache
 from autotune.analysis.matrices import controllable_form, expm
+from autotune.analysis.plant_cache import kernel_cache
 from autotune.analysis.special import binom
 from autotune.analysis.unstable_weighting import grows, weighted_solve
 from autotune.errors import AnalysisError, ModelError
@@ -491,6 +491,8 @@ DIRECT_MAX_SAMPLES = 256
 def _series_inverse_direct(a: np.ndarray, n: int) -> np.ndarray:
     """:func:`series_inverse` with exact (direct) convolutions: the triangular Toeplitz system ``A x = b`` is
     ``x = A^-1 b``, ``A^-1`` the series inverse (Newton's iteration, log2(n) rounds)."""
+    if a[0] == 0:
+        raise AnalysisError("series_inverse: leading coefficient is zero")
     b = np.empty(n)
     b[0] = 1.0 / a[0]
     half = 1
