@@ -3,11 +3,11 @@ the exact Euclidean distance of each pixel to the nearest barrier pixel, and eac
 
 The tuner's SBL starts (:mod:`autotune.tune_starts`, a 160 x 160 raster per lam) and the SBL command's cells
 need these on every tune. ``scipy.ndimage`` gives them, but importing it costs ~0.3 s of a fresh process (it
-brings scipy.special, scipy.linalg and scipy's array-API layer), more than the whole tune it serves. Here they
+brings scipy.special, scipy.linalg and scipy's array-API layer), half of a whole seed tune. Here they
 are in numpy, in bounded work: labelling is O(pixels) (runs of each row joined to the overlapping runs of the
 row below, a union-find over those joins); the distance is the separable exact transform, a column pass in
 closed form and then one vectorised row pass per horizontal offset (at most ``side``), on the rows where a
-pixel can still get nearer, stopping when none can (~1-3 ms at 162 x 162, about twice ndimage's time).
+pixel can still get nearer, stopping when none can (1-2 ms at 162 x 162 measured, up to twice ndimage's time).
 Rasters above NUMPY_MAX_PIXELS (the SBL command at high resolution, where those passes would cost more than
 the import) go to ``scipy.ndimage``. Both agree exactly (integer squared distances; labels numbered by each
 cell's first pixel in row-major order); the tests cross-check them.
