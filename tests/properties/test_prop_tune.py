@@ -9,7 +9,8 @@ says feasible, the design is checked by other code paths:
   else the argument principle alone (non-commensurate FO: no second reference);
 - GM (both ways), PM and Ms from a dense grid with bracketing (``_reference``);
 - peak |u| and overshoot from the reference response at 1 ms and the stepping simulation at 0.25 ms
-  (tolerances: the reference's 1e-6 relative, the stepping's second-order error 1e-4 relative);
+  (tolerances: the reference's 1e-6 relative, the stepping's 1e-4 relative; a stepping value above that is
+  judged again at h/16 and h/64: its order is below 2 under a fractional lam, 1.38 at lam = 0.38);
 - ISE: the objective against an independent Parseval quadrature (scipy quad on log w) and
   against the time integral of e^2 (a lower bound over the horizon).
 
@@ -158,6 +159,12 @@ def _ise_quad(L) -> float:
                  ("u_peak_setpoint", "<=", 21.200557606689017))))  # long: the time ISE's trapezoid at 1 ms
 @example(LoopCase("unstable", num=((1.0, 1.0), (1.0, 0.0)), den=((1.0, 1.0),), delay_s=0.0, kp=1.0, ki=1.0, lam=1.0),
          ("fopi", ()))  # long (ce7167c, seed 1001): the check's own time step refused a 2e5 rad/s mode (20 + 20/s^0.3)
+@example(LoopCase("integrator", num=((31.622776601683793, 3.0), (31.622776601683793, 2.0), (7.905694150420948, 1.0),
+                                     (7.905694150420948, 0.0)), den=((1.0, 4.0), (9.0, 3.0), (24.25, 2.0), (16.25, 1.0)),
+                  delay_s=0.0, kp=1.5, ki=0.5, lam=1.0),
+         ("fopi", (("u_peak_setpoint", "<=", 2.760330232240454),)))  # long (11c5d1e, seed 1030): 0.865 + 20/s^0.38,
+# certified peak |u| 2.75751 (the reference at dt/50: 2.7575097); the stepping at h/4 said 2.76170 (order 1.38:
+# 2.7855, 2.7617, 2.7581, 2.7576 at h, h/4, h/16, h/64), past the bound by 5e-4: the check's own error
 def test_every_feasible_design_passes_an_independent_check(case, spec):
     tally()
     _check_tuned(case, *spec)
@@ -221,7 +228,8 @@ def _check_tuned(case, family, cons, evals: int = 40):
                     resp_ref = resp_step = False
             if resp_ref is None:
                 # the stepping at h / 4: at h its own error (order 2) passes 1e-4 on fast loops (overshoot 3.0114 %
-                # at h = 1 ms, 3.00010 at 0.1 ms, 2.99996 at 0.01 ms on the long profile's case below)
+                # at h = 1 ms, 3.00010 at 0.1 ms, 2.99996 at 0.01 ms on the long profile's case below); a value
+                # above the bound at h / 4 is judged again finer (_stepping_refined: a lower order under lam < 1)
                 # the stepping refuses where its rounding would pass its limit (an open-loop unstable plant over
                 # 20 s): the reference alone judges then
                 try:
@@ -235,13 +243,10 @@ def _check_tuned(case, family, cons, evals: int = 40):
             for resp, rtol in ((resp_ref, 1e-6), (resp_step, 1e-4)):
                 if not resp:
                     continue
-                if metric == "u_peak_setpoint":
-                    got = response_peak(resp, resp.u)   # no parabola across a kink of the dead time
-                    assert got <= bound * (1 + rtol), (case, spec, c, resp.method, "u_peak", got)
-                else:
-                    got = max(0.0, 100.0 * (float(np.max(resp.y)) - 1.0))
-                    assert got <= bound + 100 * rtol * max(1.0, float(np.max(np.abs(resp.y)))), (
-                        case, spec, c, resp.method, "overshoot", got)
+                got, limit = _time_metric(resp, metric, bound, rtol)
+                if resp is resp_step and got > limit:
+                    got, limit, resp = _stepping_refined(p, c, metric, bound, rtol, resp, h / 4)
+                assert got <= limit, (case, spec, c, resp.method, metric, got)
     # the objective: ISE by an independent Parseval quadrature, and the time integral below it
     ise = _ise_quad(L)
     if not math.isfinite(ise):  # the reference quadrature cannot judge it (e.g. Ki ~ 1e-33 on an integrating plant)
@@ -265,6 +270,40 @@ def _check_tuned(case, family, cons, evals: int = 40):
             if ise_t <= ise * (1 + 1e-5):
                 break
         assert ise_t <= ise * (1 + 1e-5), (case, spec, c, "time ISE over the horizon above Parseval", ise_t, ise)
+
+
+def _time_metric(resp, metric: str, bound: float, rtol: float) -> tuple[float, float]:
+    """``(value, limit)`` of peak |u| or the overshoot on a response's samples against the spec's bound."""
+    if metric == "u_peak_setpoint":
+        return response_peak(resp, resp.u), bound * (1 + rtol)   # no parabola across a kink of the dead time
+    return (max(0.0, 100.0 * (float(np.max(resp.y)) - 1.0)),
+            bound + 100 * rtol * max(1.0, float(np.max(np.abs(resp.y)))))
+
+
+#: finer steps of the stepping check where its value at h / 4 is above the bound (its error falls as h^p, p the
+#: stated order: 1.38 for lam = 0.38, whose error at h / 4 was 1.5e-3 of peak |u| on the long profile's case)
+REFINE_STEPS = (16, 64)
+
+
+def _stepping_refined(p, c, metric, bound, rtol, resp, h4):
+    """The stepping's value re-judged at finer steps (REFINE_STEPS of h = 4 h4) over the part of the horizon up to
+    its last sample above the limit: the stepping converges to the response at its stated order, so a value
+    above the bound at every step is a failure and one that falls below it was the step's error. A step the
+    stepping refuses (too many samples) leaves the last value judged."""
+    x = np.abs(resp.u) if metric == "u_peak_setpoint" else resp.y
+    got, limit = _time_metric(resp, metric, bound, rtol)
+    over = np.flatnonzero(x > (limit if metric == "u_peak_setpoint" else 1.0 + limit / 100.0))
+    t_end = float(resp.t_s[min(int(over[-1]) + 2, resp.t_s.size - 1)]) if over.size else float(resp.t_s[-1])
+    for k in REFINE_STEPS:
+        dt = 4 * h4 / k
+        try:
+            resp = simulate(p.plant, c, "setpoint", max(t_end, 2 * dt), dt, "stepping")
+        except AutotuneError:
+            break
+        got, limit = _time_metric(resp, metric, bound, rtol)
+        if got <= limit:
+            break
+    return got, limit, resp
 
 
 def _time_ise(p, c, horizon, h):
