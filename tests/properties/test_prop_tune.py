@@ -33,6 +33,7 @@ from autotune.analysis.simulate import simulate
 from autotune.analysis.stability import characteristic, closed_loop_stability, matignon
 from autotune.analysis.timeresp import reference_response
 from autotune.errors import AutotuneError
+from autotune.evaluation import check_reference
 from autotune.io.problem_file import load_problem_dict
 from autotune.models import loop
 from autotune.solvers import Options
@@ -165,6 +166,11 @@ def _ise_quad(L) -> float:
          ("fopi", (("u_peak_setpoint", "<=", 2.760330232240454),)))  # long (11c5d1e, seed 1030): 0.865 + 20/s^0.38,
 # certified peak |u| 2.75751 (the reference at dt/50: 2.7575097); the stepping at h/4 said 2.76170 (order 1.38:
 # 2.7855, 2.7617, 2.7581, 2.7576 at h, h/4, h/16, h/64), past the bound by 5e-4: the check's own error
+@example(LoopCase("rational", num=((5.747903869619745, 3.0), (5.7479038696197454e-05, 2.0), (49.95751780942935, 1.0),
+                                   (0.0004995751780942935, 0.0)),
+                  den=((1.0, 4.0), (14.03940681402741, 3.0), (72.47288176832893, 2.0), (161.8915270733157, 1.0),
+                       (130.52203609775427, 0.0)), delay_s=0.0, kp=0.05, ki=0.05, lam=1.0),
+         ("fopi", ()))  # long (11c5d1e, seed 1022): the check's time ISE took a reference whose self-check failed
 def test_every_feasible_design_passes_an_independent_check(case, spec):
     tally()
     _check_tuned(case, *spec)
@@ -236,8 +242,9 @@ def _check_tuned(case, family, cons, evals: int = 40):
                     resp_step = simulate(p.plant, c, "setpoint", horizon, h / 4, "stepping")
                 except AutotuneError:
                     resp_step = False
-                try:
+                try:   # a reference whose own self-check fails is no judge (the certificate does not take it either)
                     resp_ref = reference_response(p.plant, c, "setpoint", horizon, h)
+                    check_reference(resp_ref)
                 except AutotuneError:
                     resp_ref = False
             for resp, rtol in ((resp_ref, 1e-6), (resp_step, 1e-4)):
@@ -308,11 +315,16 @@ def _stepping_refined(p, c, metric, bound, rtol, resp, h4):
 
 def _time_ise(p, c, horizon, h):
     """ISE over the horizon from the reference e: trapezoid at h and 2h, Richardson-extrapolated (a fast loop's
-    e^2 is convex: the trapezoid overestimates); None when the reference cannot be computed."""
+    e^2 is convex: the trapezoid overestimates); None when the reference cannot be computed or its self-check
+    fails (long profile, seed 1022: 20 + 20/s^1.68766 on a plant with a zero at s = -1e-5, closed-loop roots
+    hugging the cut there: the self-check said 5.8e4, e sat at 0.34 where the stepping decays; time ISE 2.68
+    against Parseval's 0.0647, which the stepping's 0.0631 confirms)."""
     try:
-        e = reference_response(p.plant, c, "setpoint", horizon, h, signals=("e",)).e
+        resp = reference_response(p.plant, c, "setpoint", horizon, h, signals=("e",))
+        check_reference(resp)
     except AutotuneError:
         return None
+    e = resp.e
     e = e[: (len(e) - 1) // 2 * 2 + 1]  # an even number of steps, so that e[::2] spans the same time
     i_h = float(np.sum(0.5 * (e[1:] ** 2 + e[:-1] ** 2)) * h)
     e2 = e[::2]
