@@ -9,8 +9,9 @@ says feasible, the design is checked by other code paths:
   else the argument principle alone (non-commensurate FO: no second reference);
 - GM (both ways), PM and Ms from a dense grid with bracketing (``_reference``);
 - peak |u| and overshoot from the reference response at 1 ms and the stepping simulation at 0.25 ms
-  (tolerances: the reference's 1e-6 relative, the stepping's 1e-4 relative; a stepping value above that is
-  judged again at h/16 and h/64: its order is below 2 under a fractional lam, 1.38 at lam = 0.38);
+  (tolerances: the reference's 1e-6 relative, the stepping's 1e-4 relative; a value above that is judged again
+  at finer steps: the stepping's order is below 2 under a fractional lam, 1.38 at lam = 0.38, and a parabola
+  through reference samples overshoots where u bends like t^lam);
 - ISE: the objective against an independent Parseval quadrature (scipy quad on log w) and
   against the time integral of e^2 (a lower bound over the horizon).
 
@@ -171,6 +172,10 @@ def _ise_quad(L) -> float:
                   den=((1.0, 4.0), (14.03940681402741, 3.0), (72.47288176832893, 2.0), (161.8915270733157, 1.0),
                        (130.52203609775427, 0.0)), delay_s=0.0, kp=0.05, ki=0.05, lam=1.0),
          ("fopi", ()))  # long (11c5d1e, seed 1022): the check's time ISE took a reference whose self-check failed
+@example(LoopCase("integrator", num=((31.622776601683793, 1.0), (29.63390119223262, 0.0)), den=((1.0, 2.0), (4.0, 1.0)),
+                  delay_s=0.0, kp=1.0, ki=1.0, lam=1.0),
+         ("fopi", (("u_peak_setpoint", "<=", 3.0),)))  # long (11c5d1e, seed 1019): the reference's parabola said
+# 3.000708 at h = 0.8 ms; the certified 2.9977030 is the attained peak (the reference and the stepping at 1 us)
 def test_every_feasible_design_passes_an_independent_check(case, spec):
     tally()
     _check_tuned(case, *spec)
@@ -235,7 +240,7 @@ def _check_tuned(case, family, cons, evals: int = 40):
             if resp_ref is None:
                 # the stepping at h / 4: at h its own error (order 2) passes 1e-4 on fast loops (overshoot 3.0114 %
                 # at h = 1 ms, 3.00010 at 0.1 ms, 2.99996 at 0.01 ms on the long profile's case below); a value
-                # above the bound at h / 4 is judged again finer (_stepping_refined: a lower order under lam < 1)
+                # above the bound at h / 4 is judged again finer (_refined: a lower order under lam < 1)
                 # the stepping refuses where its rounding would pass its limit (an open-loop unstable plant over
                 # 20 s): the reference alone judges then
                 try:
@@ -251,8 +256,8 @@ def _check_tuned(case, family, cons, evals: int = 40):
                 if not resp:
                     continue
                 got, limit = _time_metric(resp, metric, bound, rtol)
-                if resp is resp_step and got > limit:
-                    got, limit, resp = _stepping_refined(p, c, metric, bound, rtol, resp, h / 4)
+                if got > limit:
+                    got, limit, resp = _refined(p, c, metric, bound, rtol, resp, h, resp is resp_ref)
                 assert got <= limit, (case, spec, c, resp.method, metric, got)
     # the objective: ISE by an independent Parseval quadrature, and the time integral below it
     ise = _ise_quad(L)
@@ -287,26 +292,38 @@ def _time_metric(resp, metric: str, bound: float, rtol: float) -> tuple[float, f
             bound + 100 * rtol * max(1.0, float(np.max(np.abs(resp.y)))))
 
 
-#: finer steps of the stepping check where its value at h / 4 is above the bound (its error falls as h^p, p the
-#: stated order: 1.38 for lam = 0.38, whose error at h / 4 was 1.5e-3 of peak |u| on the long profile's case)
-REFINE_STEPS = (16, 64)
+#: finer steps (h / k) where a check's value is above the bound: the stepping's (at h / 4) error falls as h^p, p its
+#: stated order (1.38 for lam = 0.38: 1.5e-3 of peak |u| at h / 4 on the long profile's case); the reference's
+#: samples are exact, but the parabola through three of them overshoots a peak where u bends like t^lam (3.000708
+#: against the attained 2.997703 at h = 0.8 ms under lam = 0.445)
+REFINE_STEPS = {"stepping": (16, 64), "reference": (16, 256)}
+#: a finer reference is computed on at most this many samples (~0.1 ms each)
+REFINE_REFERENCE_SAMPLES = 20_000
 
 
-def _stepping_refined(p, c, metric, bound, rtol, resp, h4):
-    """The stepping's value re-judged at finer steps (REFINE_STEPS of h = 4 h4) over the part of the horizon up to
-    its last sample above the limit: the stepping converges to the response at its stated order, so a value
-    above the bound at every step is a failure and one that falls below it was the step's error. A step the
-    stepping refuses (too many samples) leaves the last value judged."""
+def _refined(p, c, metric, bound, rtol, resp, h, reference: bool):
+    """The value re-judged at finer steps (REFINE_STEPS) over the part of the horizon up to the last sample above
+    the limit (or the largest sample): both methods converge to the response as the step falls, so a value above the bound at every step
+    is a failure and one that falls below it was the step's error. A step a method refuses (or a reference
+    past REFINE_REFERENCE_SAMPLES, or failing its self-check) leaves the last value judged."""
     x = np.abs(resp.u) if metric == "u_peak_setpoint" else resp.y
     got, limit = _time_metric(resp, metric, bound, rtol)
     over = np.flatnonzero(x > (limit if metric == "u_peak_setpoint" else 1.0 + limit / 100.0))
-    t_end = float(resp.t_s[min(int(over[-1]) + 2, resp.t_s.size - 1)]) if over.size else float(resp.t_s[-1])
-    for k in REFINE_STEPS:
-        dt = 4 * h4 / k
+    last = int(over[-1]) if over.size else int(np.argmax(x))   # (none above: the peak the parabola raised)
+    t_end = float(resp.t_s[min(max(last, 1) + 2, resp.t_s.size - 1)])
+    for k in REFINE_STEPS["reference" if reference else "stepping"]:
+        dt = h / k
         try:
-            resp = simulate(p.plant, c, "setpoint", max(t_end, 2 * dt), dt, "stepping")
+            if reference:
+                if t_end / dt > REFINE_REFERENCE_SAMPLES:
+                    break
+                fine = reference_response(p.plant, c, "setpoint", t_end, dt)
+                check_reference(fine)
+            else:
+                fine = simulate(p.plant, c, "setpoint", t_end, dt, "stepping")
         except AutotuneError:
             break
+        resp = fine
         got, limit = _time_metric(resp, metric, bound, rtol)
         if got <= limit:
             break
