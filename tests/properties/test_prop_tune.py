@@ -303,9 +303,10 @@ REFINE_REFERENCE_SAMPLES = 20_000
 
 def _refined(p, c, metric, bound, rtol, resp, h, reference: bool):
     """The value re-judged at finer steps (REFINE_STEPS) over the part of the horizon up to the last sample above
-    the limit (or the largest sample): both methods converge to the response as the step falls, so a value above the bound at every step
-    is a failure and one that falls below it was the step's error. A step a method refuses (or a reference
-    past REFINE_REFERENCE_SAMPLES, or failing its self-check) leaves the last value judged."""
+    the limit (or the largest sample): both methods converge to the response as the step falls, so a value above
+    the bound at every step is a failure and one that falls below it was the step's error. A step a method
+    refuses (or a reference past REFINE_REFERENCE_SAMPLES, or failing its self-check) leaves the last value
+    judged."""
     x = np.abs(resp.u) if metric == "u_peak_setpoint" else resp.y
     got, limit = _time_metric(resp, metric, bound, rtol)
     over = np.flatnonzero(x > (limit if metric == "u_peak_setpoint" else 1.0 + limit / 100.0))
