@@ -25,15 +25,13 @@ from autotune.analysis.search_peak import search_peak_u
 from autotune.analysis.simulate import simulate
 from autotune.analysis.stability import closed_loop_stability
 from autotune.analysis.threads import blas_single_threaded
+from autotune.analysis.timeresp import check_reference
 from autotune.errors import AnalysisError, AutotuneError, ModelError
 from autotune.models.controllers import FOPID, loop
 from autotune.problem import LOOP_METRICS, Problem
 
 _SEARCH_DT_S = 5e-3
 _CERTIFY_DT_S = 2e-3
-#: the certificate takes a reference response's samples only where its self-check (the 32- against the 24-node
-#: inversion) agrees to this, relative to max(1, the largest sample); beyond, it takes the fine stepping mode
-REFERENCE_CHECK_TOL = 1e-6
 #: the signal each time-domain metric needs (the certificate computes only those, by the reference method)
 _SIGNAL_OF = {"iae": "e", "ise": "e", "itae": "e", "itse": "e", "u_peak": "u", "u_tv": "u"}
 
@@ -134,21 +132,6 @@ def metric_value(name: str, problem: Problem, c: FOPID, m: Margins, cache: dict,
     if name in ("overshoot_pct", "rise_time_s", "settling_time_s"):
         return getattr(rm, name)
     return getattr(rm, name.rsplit("_", 1)[0])
-
-
-def check_reference(resp) -> None:
-    """Raise ``AnalysisError`` when the reference response's self-check disagrees by more than
-    REFERENCE_CHECK_TOL of its scale: its samples are then no certificate (a 20-fold root cluster under a loop
-    gain of 1e-15, whose closed-loop pole at -1e-14 has a residue of 5e14 cancelling the step's: max |u| 12,830
-    by the samples against ~74 exact, self-check 1.1e4; the certificate took 12,830). The caller
-    (:func:`metric_value`) then takes the fine stepping mode, as where the reference mode cannot take a loop."""
-    est = float(resp.error_estimate or 0.0)
-    with np.errstate(invalid="ignore"):
-        scale = max([1.0] + [float(np.nanmax(np.abs(x))) for x in (resp.y, resp.u, resp.e) if np.isfinite(x).any()])
-    if not est <= REFERENCE_CHECK_TOL * scale:
-        raise AnalysisError(f"the reference response's self-check disagrees by {est:.2g} (more than "
-                            f"{REFERENCE_CHECK_TOL:g} of its scale {scale:.3g}): its time-domain metrics are not "
-                            "certified")
 
 
 def certify_step_s(g, c: FOPID, horizon_s: float) -> float:

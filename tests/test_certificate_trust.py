@@ -15,9 +15,9 @@ import pytest
 
 from autotune.analysis import refpeak
 from autotune.analysis.stability import closed_loop_stability
-from autotune.analysis.timeresp import reference_response
+from autotune.analysis.timeresp import check_reference, reference_response
 from autotune.errors import AnalysisError
-from autotune.evaluation import check_reference, evaluate
+from autotune.evaluation import evaluate
 from autotune.io.problem_file import load_problem_dict
 from autotune.models.controllers import FOPID
 from tests.strategies import LoopCase

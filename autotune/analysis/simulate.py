@@ -9,9 +9,9 @@ import numpy as np
 from autotune.analysis.derivative_action import KICK_NOTE
 from autotune.analysis.saturation import stepping_saturated
 from autotune.analysis.stepping import stated_order, stepping_linear
-from autotune.analysis.timeresp import (GROWTH_NOTE, INPUTS, STEP_LIMIT, TimeResponse, _check_grid, fastest_mode_rad_s, grid_note,
-                                        reference_response, step_resolves)
-from autotune.errors import ModelError
+from autotune.analysis.timeresp import (GROWTH_NOTE, INPUTS, STEP_LIMIT, TimeResponse, _check_grid, check_reference,
+                                        fastest_mode_rad_s, grid_note, reference_response, step_resolves)
+from autotune.errors import AnalysisError, ModelError
 from autotune.models.controllers import FOPID, loop
 from autotune.models.fractional_tf import FractionalTF
 
@@ -22,7 +22,9 @@ def simulate(plant: FractionalTF, controller: FOPID, which: str = "setpoint", t_
              dt_s: float = 1e-3, method: str = "auto", saturation: tuple[float, float] | None = None,
              anti_windup: str = "back-calculation", tracking_time_s: float | None = None,
              signals: dict | None = None) -> TimeResponse:
-    """Unit step response of the loop. ``auto``: stepping for integer-order plants, else reference.
+    """Unit step response of the loop. ``auto``: the stepping for integer-order plants; for fractional-order
+    plants the reference inversion, unless it cannot take the loop (incommensurate orders beyond its degree limit,
+    a root cluster, ...) or its self-check fails (:func:`check_reference`): then the stepping, with a note why.
 
     ``saturation = (u_min, u_max)`` limits the controller output (stepping mode only).
     ``signals``: arbitrary inputs as samples on the grid, ``{"r": ..., "d": ..., "dout": ...}``
@@ -36,9 +38,17 @@ def simulate(plant: FractionalTF, controller: FOPID, which: str = "setpoint", t_
         raise ModelError(f"input must be one of {INPUTS}, got {which!r}")
     if method not in METHODS:
         raise ModelError(f"method must be one of {METHODS}, got {method!r}")
+    why_not_reference = None
     if method == "auto":
         n0, d0, _ = plant.split_delay()
-        method = "stepping" if (n0.is_integer_order and d0.is_integer_order) else "reference"
+        if not (n0.is_integer_order and d0.is_integer_order) and saturation is None:
+            try:   # the reference when it can take the loop and its own self-check holds, else the stepping
+                resp = reference_response(plant, controller, which, t_final_s, dt_s)
+                check_reference(resp)
+                return resp
+            except AnalysisError as exc:
+                why_not_reference = str(exc)
+        method = "stepping"
     if method == "oustaloup":
         if saturation is not None:
             raise ModelError("the Oustaloup approximation is simulated linear; use method='stepping' for saturation")
@@ -47,10 +57,22 @@ def simulate(plant: FractionalTF, controller: FOPID, which: str = "setpoint", t_
         if saturation is not None:
             raise ModelError("a saturated actuator is nonlinear: use method='stepping'")
         return reference_response(plant, controller, which, t_final_s, dt_s)
+    if why_not_reference is None:
+        return _stepping(plant, controller, which, t_final_s, dt_s, saturation, anti_windup, tracking_time_s, signals)
+    try:
+        return _stepping(plant, controller, which, t_final_s, dt_s, saturation, anti_windup, tracking_time_s, signals,
+                         (f"auto: the stepping, not the reference inversion ({why_not_reference})",))
+    except (AnalysisError, ModelError) as exc:
+        raise type(exc)(f"method 'auto': the reference inversion cannot take this loop ({why_not_reference}), "
+                        f"and the stepping cannot either: {exc}") from None
+
+
+def _stepping(plant, controller, which, t_final_s, dt_s, saturation, anti_windup, tracking_time_s, signals,
+              notes=()) -> TimeResponse:
     t = _check_grid(t_final_s, dt_s)
     w_fast = check_step(plant, controller, float(t[1] - t[0]))
     label = f"stepping (FOH-exact blocks, h = {t[1] - t[0]:g} s, order {stated_order(plant, controller):.3g} in h)"
-    notes = grid_note(t_final_s, dt_s)
+    notes = grid_note(t_final_s, dt_s) + tuple(notes)
     with np.errstate(over="ignore", invalid="ignore"):   # an unstable loop overflows: cut below, with a note
         if saturation is None:
             y, u, e, r = stepping_linear(plant, controller, which, t, signals)

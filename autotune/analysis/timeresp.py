@@ -223,6 +223,27 @@ def reference_response(
                                fastest_mode_rad_s=fastest_mode_rad_s(plant, controller))
 
 
+#: a reference response's samples are taken (by the certificate, and by ``simulate``'s auto mode) only where its
+#: self-check (the 32- against the 24-node inversion) agrees to this, relative to max(1, the largest sample)
+REFERENCE_CHECK_TOL = 1e-6
+
+
+def check_reference(resp) -> None:
+    """Raise ``AnalysisError`` when the reference response's self-check disagrees by more than
+    REFERENCE_CHECK_TOL of its scale: its samples are then no certificate (a 20-fold root cluster under a loop
+    gain of 1e-15, whose closed-loop pole at -1e-14 has a residue of 5e14 cancelling the step's: max |u| 12,830
+    by the samples against ~74 exact, self-check 1.1e4; the certificate took 12,830). The callers
+    (:func:`autotune.evaluation.metric_value`, :func:`autotune.analysis.simulate.simulate` in auto mode) then take
+    the stepping mode, as where the reference mode cannot take a loop."""
+    est = float(resp.error_estimate or 0.0)
+    with np.errstate(invalid="ignore"):
+        scale = max([1.0] + [float(np.nanmax(np.abs(x))) for x in (resp.y, resp.u, resp.e) if np.isfinite(x).any()])
+    if not est <= REFERENCE_CHECK_TOL * scale:
+        raise AnalysisError(f"the reference response's self-check disagrees by {est:.2g} (more than "
+                            f"{REFERENCE_CHECK_TOL:g} of its scale {scale:.3g}): its time-domain metrics are not "
+                            "certified")
+
+
 def _reference(plant, controller, which, t_final_s, dt_s, n_nodes, signals) -> TimeResponse:
     t = _check_grid(t_final_s, dt_s)
     c_tf = controller.tf()

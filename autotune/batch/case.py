@@ -192,8 +192,8 @@ def _setpoint_from_y(problem: Problem, c: FOPID, cache: dict, with_u: bool) -> N
     import dataclasses
 
     from autotune.analysis.metrics import response_metrics
-    from autotune.analysis.timeresp import reference_response
-    from autotune.evaluation import certify_step_s, check_reference, peak_resampled
+    from autotune.analysis.timeresp import check_reference, reference_response
+    from autotune.evaluation import certify_step_s, peak_resampled
 
     g, horizon = problem.plant, problem.horizon_s
     try:

@@ -103,7 +103,9 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--t-final", type=positive, default=20.0, help="s")
     m.add_argument("--dt", type=positive, default=1e-3, help="s")
     m.add_argument("--method", choices=["auto", "reference", "stepping", "oustaloup"], default="auto",
-                   help="oustaloup: an explicitly flagged approximation (N=5, 1e-3..1e3 rad/s)")
+                   help="auto: stepping for integer-order plants; reference for fractional ones unless it cannot "
+                        "take the loop or fails its self-check (then stepping, with a note); oustaloup: an "
+                        "explicitly flagged approximation (N=5, 1e-3..1e3 rad/s)")
     m.add_argument("--u-min", type=real, default=None, help="actuator lower limit (controller output)")
     m.add_argument("--u-max", type=real, default=None, help="actuator upper limit")
     m.add_argument("--anti-windup", choices=["back-calculation", "clamping", "none"], default="back-calculation")

@@ -32,9 +32,8 @@ from scipy.integrate import quad
 from autotune.analysis.metrics import metric_step_s, response_peak
 from autotune.analysis.simulate import simulate
 from autotune.analysis.stability import characteristic, closed_loop_stability, matignon
-from autotune.analysis.timeresp import reference_response
+from autotune.analysis.timeresp import check_reference, reference_response
 from autotune.errors import AutotuneError
-from autotune.evaluation import check_reference
 from autotune.io.problem_file import load_problem_dict
 from autotune.models import loop
 from autotune.solvers import Options
