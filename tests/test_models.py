@@ -25,6 +25,7 @@ from hypothesis import strategies as st
 from autotune.analysis.margins import margins
 from autotune.errors import ImproperLoopError, ModelError, ParseError
 from autotune.models import FOPID, TABLE_I, DCMotor, FractionalTF, loop, table1_plant
+from autotune.models.quasipolynomial import QuasiPolynomial
 
 RTOL = 1e-12
 SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -633,3 +634,23 @@ def test_motor_validation(kwargs, word):
     params.update(kwargs)
     with pytest.raises(ModelError, match=word):
         DCMotor(**params)
+
+
+@given(st.lists(st.tuples(st.floats(-1e3, 1e3).filter(lambda c: c != 0.0), st.floats(0.0, 5.0)), min_size=1,
+                max_size=5),
+       st.floats(0.0, 2.0))
+def test_the_cached_hash_is_the_contents_hash(terms, hidden):
+    """QuasiPolynomial and FractionalTF cache their hash (lru caches key on them): equal contents, built apart,
+    hash alike before and after a pickle round trip, and a cached hash takes no part in equality."""
+    import pickle
+
+    a = FractionalTF(QuasiPolynomial.from_terms([(1.0, 0.0)]), QuasiPolynomial.from_terms(terms + [(1.0, 6.0)]),
+                     hidden)
+    b = FractionalTF(QuasiPolynomial.from_terms([(1.0, 0.0)]), QuasiPolynomial.from_terms(terms + [(1.0, 6.0)]),
+                     hidden)
+    assert hash(a) == hash((a.num, a.den, a.hidden_origin_order)) and hash(a.den) == hash(a.den.terms)
+    assert a == b and hash(b) == hash(a)   # b's hash computed now, a's cached
+    c = pickle.loads(pickle.dumps(a))
+    assert c == a and hash(c) == hash(a) and {a: 1}[c] == 1
+    other = FractionalTF(a.num, QuasiPolynomial.from_terms(terms + [(2.0, 6.0)]), hidden)
+    assert other != a

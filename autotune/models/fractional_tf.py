@@ -8,7 +8,7 @@ unity feedback of a delayed loop stays exact because delays live in the terms.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Iterable
 
 import numpy as np
@@ -34,6 +34,15 @@ class FractionalTF:
     num: QuasiPolynomial
     den: QuasiPolynomial
     hidden_origin_order: float = 0.0
+    #: the hash, computed on first use (as QuasiPolynomial's)
+    _hash: int | None = field(default=None, init=False, repr=False, compare=False)
+
+    def __hash__(self) -> int:
+        h = self._hash
+        if h is None:
+            h = hash((self.num, self.den, self.hidden_origin_order))
+            object.__setattr__(self, "_hash", h)
+        return h
 
     def __post_init__(self):
         if self.den.is_zero:

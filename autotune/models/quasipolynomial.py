@@ -8,7 +8,7 @@ fractional orders (any real a >= 0) and dead times (tau >= 0) in one exact form.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Iterable
 
@@ -139,6 +139,16 @@ class QuasiPolynomial:
     """
 
     terms: tuple[Term, ...]
+    #: the hash, computed on first use (lru caches key on plants and loops: rehashing every term per lookup was
+    #: ~4 % of a tune)
+    _hash: int | None = field(default=None, init=False, repr=False, compare=False)
+
+    def __hash__(self) -> int:
+        h = self._hash
+        if h is None:
+            h = hash(self.terms)
+            object.__setattr__(self, "_hash", h)
+        return h
 
     @classmethod
     def from_terms(cls, terms: Iterable, where: str = "terms") -> "QuasiPolynomial":
