@@ -654,3 +654,15 @@ def test_the_cached_hash_is_the_contents_hash(terms, hidden):
     assert c == a and hash(c) == hash(a) and {a: 1}[c] == 1
     other = FractionalTF(a.num, QuasiPolynomial.from_terms(terms + [(2.0, 6.0)]), hidden)
     assert other != a
+
+
+def test_polynomial_coefficients_highest_power_first_and_padded():
+    q = QuasiPolynomial.from_terms([(2.0, 3.0), (-1.0, 1.0), (0.5, 0.0)])
+    assert q.polynomial_coefficients().tolist() == [2.0, 0.0, -1.0, 0.5]
+    assert q.polynomial_coefficients(5).tolist() == [0.0, 0.0, 2.0, 0.0, -1.0, 0.5]
+    assert QuasiPolynomial.from_terms([]).polynomial_coefficients().tolist() == [0.0]
+    with pytest.raises(ValueError, match="below the polynomial's own"):
+        q.polynomial_coefficients(2)
+    for bad in ([(1.0, 1.5)], [(1.0, 1.0, 0.2)]):
+        with pytest.raises(ValueError, match="integer-order"):
+            QuasiPolynomial.from_terms(bad).polynomial_coefficients()

@@ -340,3 +340,12 @@ def test_settings_defaults_are_the_seed():
     assert s.as_dict()["switch_on"] == 0.3
     with pytest.raises(ModelError, match="settings"):
         relay_test(table1_plant(), settings={"high": 1})
+
+
+def test_a_zero_plant_is_an_honest_no_oscillation():
+    """0/(s + 1) (stored as 0/1): the coefficient helper raised OverflowError (the degree of the zero polynomial is
+    -inf); the relay's output never moves y, so the experiment reports that it saw no oscillation."""
+    from autotune.models.fractional_tf import FractionalTF
+
+    res = relay_test(FractionalTF.from_terms([(0.0, 0.0)], [(1.0, 1.0), (1.0, 0.0)]), RelaySettings())
+    assert not res.converged and "no oscillation" in res.reason

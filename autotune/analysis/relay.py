@@ -169,14 +169,6 @@ class RelayResult:
 
 
 # ----- exact simulator for rational plants with dead time ---------------------------
-def _poly(qp) -> np.ndarray:
-    deg = int(round(qp.degree))
-    c = np.zeros(deg + 1)
-    for t in qp.terms:
-        c[deg - int(round(t.order))] += t.coef
-    return c
-
-
 class _ExactLoop:
     """Exact propagation of ``N0/D0`` under a piecewise-constant input; state ``z = [x; u]``.
 
@@ -188,7 +180,7 @@ class _ExactLoop:
 
     def __init__(self, plant: FractionalTF):
         n0, d0, self.delay_s = plant.split_delay()
-        num, den = _poly(n0), _poly(d0)
+        num, den = n0.polynomial_coefficients(), d0.polynomial_coefficients()
         if num.size > den.size:
             raise ModelError("relay test: the plant is improper (numerator degree above denominator degree)")
         n = den.size - 1

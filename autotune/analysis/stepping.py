@@ -141,13 +141,8 @@ def _state_space(plant: FractionalTF):
             "the stepping mode needs an integer-order plant (the controller may be fractional); "
             "use method='reference' for fractional-order plants"
         )
-    nd = int(round(d0.degree))
-    den = np.zeros(nd + 1)
-    for t in d0.terms:
-        den[nd - int(round(t.order))] += t.coef
-    num = np.zeros(nd + 1)
-    for t in n0.terms:
-        num[nd - int(round(t.order))] += t.coef
+    den = d0.polynomial_coefficients()
+    num = n0.polynomial_coefficients(den.size - 1)
     A, B, C, D = controllable_form(num, den)
     d_direct = D[0, 0]
     return A, B, C, float(d_direct), float(delay)
@@ -260,12 +255,13 @@ def _conv(a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
     return _irfft(_rfft(a[:n], size) * _rfft(b[:n], size), size)[:n]
 
 
-def series_inverse(a: np.ndarray, n: int) -> np.ndarray:
-    """First n coefficients of ``1 / a(z)`` (a_0 != 0) by Newton's iteration with FFTs.
+def series_inverse(a: np.ndarray, n: int, direct: bool = False) -> np.ndarray:
+    """First n coefficients of ``1 / a(z)`` (a_0 != 0) by Newton's iteration, log2(n) rounds.
 
     From b (correct to m/2 terms) to m terms: ``b += b (1 - a b)``, where ``1 - a b``
-    vanishes below m/2. Both products are needed only at indices m/2..m, so cyclic
-    convolutions of length m suffice: their wrap-around lands below m/2.
+    vanishes below m/2. Both products are needed only at indices m/2..m: with FFTs (the default), cyclic
+    convolutions of length m suffice (their wrap-around lands below m/2); ``direct``: exact convolutions (short
+    grids, where they are faster; the triangular Toeplitz system ``A x = b`` is ``x = A^-1 b``).
     """
     if a[0] == 0:
         raise AnalysisError("series_inverse: leading coefficient is zero")
@@ -275,14 +271,17 @@ def series_inverse(a: np.ndarray, n: int) -> np.ndarray:
     half = 1
     while half < n:
         m = min(2 * half, n)
-        size = fast_len(m) if m > 64 else m
-        # cyclic length must be >= m; products have degree < 1.5 m, wrap-around below m/2
-        fb = _rfft(b[:half], size)
-        ab = _irfft(_rfft(a[:m], size) * fb, size)
-        t = np.zeros(size)
-        t[half:m] = -ab[half:m]
-        corr = _irfft(_rfft(t, size) * fb, size)
-        b[half:m] = corr[half:m]
+        if direct:
+            t = np.convolve(a[:m], b[:half])[half:m]
+            b[half:m] = -np.convolve(b[:half], t)[: m - half]
+        else:
+            size = fast_len(m) if m > 64 else m
+            # cyclic length must be >= m; products have degree < 1.5 m, wrap-around below m/2
+            fb = _rfft(b[:half], size)
+            ab = _irfft(_rfft(a[:m], size) * fb, size)
+            t = np.zeros(size)
+            t[half:m] = -ab[half:m]
+            b[half:m] = _irfft(_rfft(t, size) * fb, size)[half:m]
         half = m
     return b
 
@@ -488,22 +487,6 @@ def _well_posed(one_plus_l_inf: float, l_inf: float) -> float:
 DIRECT_MAX_SAMPLES = 256
 
 
-def _series_inverse_direct(a: np.ndarray, n: int) -> np.ndarray:
-    """:func:`series_inverse` with exact (direct) convolutions: the triangular Toeplitz system ``A x = b`` is
-    ``x = A^-1 b``, ``A^-1`` the series inverse (Newton's iteration, log2(n) rounds)."""
-    if a[0] == 0:
-        raise AnalysisError("series_inverse: leading coefficient is zero")
-    b = np.empty(n)
-    b[0] = 1.0 / a[0]
-    half = 1
-    while half < n:
-        m = min(2 * half, n)
-        t = np.convolve(a[:m], b[:half])[half:m]   # 1 - a b vanishes below half
-        b[half:m] = -np.convolve(b[:half], t)[: m - half]
-        half = m
-    return b
-
-
 def _solve_linear_direct(kg, cg, kc, cc, kp, ki, r, d, dout, km, cm):
     """:func:`_solve_linear` for short grids, the same equations without FFTs (agree to rounding)."""
     n = len(r)
@@ -517,7 +500,7 @@ def _solve_linear_direct(kg, cg, kc, cc, kp, ki, r, d, dout, km, cm):
     A = kp * kg[:n] + ki * conv(kg, kc) + km[:n]   # A e = rhs with A = 1 + kg * (kp + ki kc) + km
     A[0] += 1.0
     rhs = r - dout - conv(kg, d + ki * e0 * cc) - cg[:n] * (u0 + d[0]) - cm[:n] * e0
-    e = conv(_series_inverse_direct(A, n), rhs)
+    e = conv(series_inverse(A, n, direct=True), rhs)
     u = kp * e + ki * (conv(kc, e) + cc[:n] * e[0])
     y = conv(kg, u + d) + cg[:n] * (u[0] + d[0]) + conv(km, e) + cm[:n] * e[0] + dout
     return y, u, e

@@ -22,6 +22,7 @@ import numpy as np
 
 from autotune.analysis.invlap import OnRays, invert_with_poles, origin_part, talbot_encloses
 from autotune.analysis.poles import closed_loop_poles
+from autotune.analysis.special import rgamma
 from autotune.errors import AnalysisError, ModelError
 from autotune.models.controllers import FOPID
 from autotune.models.controllers import loop as open_loop
@@ -390,8 +391,6 @@ def _initial_value(num: QuasiPolynomial, q: QuasiPolynomial) -> float:
     lead_q = sum(t.coef for t in q.terms if t.order == q.degree)
     a = num.degree - q.degree
     if a > 1e-12:
-        from autotune.analysis.special import rgamma
-
         g = 1.0 if abs(a - round(a)) < 1e-12 else float(rgamma(1.0 - a))
         return math.copysign(math.inf, lead_n / lead_q * g)
     return lead_n / lead_q

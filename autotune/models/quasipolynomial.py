@@ -393,6 +393,20 @@ class QuasiPolynomial:
             deriv = np.add.accumulate(crot * slope, axis=-1)[..., -1]
         return value, deriv
 
+    def polynomial_coefficients(self, degree: int | None = None) -> np.ndarray:
+        """The coefficients, highest power first, of a delay-free integer-order quasi-polynomial (a polynomial in
+        s), padded with leading zeros to ``degree`` (its own by default; ``[0.]`` for the zero one)."""
+        if self.has_delay or not self.is_integer_order:
+            raise ValueError("polynomial_coefficients needs a delay-free integer-order quasi-polynomial")
+        own = 0 if self.is_zero else int(round(self.degree))
+        deg = own if degree is None else int(degree)
+        if deg < own:
+            raise ValueError(f"polynomial_coefficients: degree {deg} is below the polynomial's own, {own}")
+        c = np.zeros(deg + 1)
+        for t in self.terms:
+            c[deg - int(round(t.order))] += t.coef
+        return c
+
     def jw_parts(self) -> tuple[tuple[list[float], list[float]], tuple[list[float], list[float]]]:
         """``Q(jw) = A(w) + j B(w)`` for a delay-free Q: ``((a_coefs, powers), (b_coefs, powers))``.
 
