@@ -220,6 +220,19 @@ def canonical_json(obj) -> str:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False, ensure_ascii=True)
 
 
+#: what each required key is for, in its "missing" error (a user writing a first suite meets them one by one)
+_WHAT = {
+    "name": "the suite's id, e.g. name = \"my-plants\": it names the run directory's study",
+    "title": "one line the report opens with",
+    "source": "where the plants come from, a paper or a toolbox: the report cites it",
+    "plant.id": "a unique id of the plant, e.g. id = \"P1_T=0.1\"",
+    "plant.group": "the plant family the report breaks results down by, e.g. group = \"P1\"; the id again for a "
+                   "plant of its own",
+    "specification.id": "a unique id, e.g. id = \"ise-ms1.4\"",
+    "specification.objective": "a table, e.g. objective = { metric = \"ise_setpoint\" }",
+}
+
+
 def suite_from_dict(data: dict, path: Path | None = None) -> Suite:
     """Validate a parsed suite document and build the :class:`Suite` (checking every plant's problems)."""
     if not isinstance(data, dict):
@@ -229,7 +242,7 @@ def suite_from_dict(data: dict, path: Path | None = None) -> Suite:
         _fail("schema", f"expected {SCHEMA!r}, got {data.get('schema')!r}")
     for key in ("name", "title", "source"):
         if key not in data:
-            _fail(key, "missing")
+            _fail(key, f"missing ({_WHAT[key]})")
     name = _ident(data["name"], "name")
     title, source = _string(data["title"], "title"), _string(data["source"], "source")
     notes = data.get("notes", [])
@@ -259,7 +272,7 @@ def suite_from_dict(data: dict, path: Path | None = None) -> Suite:
         _unknown(t, _SPEC_KEYS, p)
         for key in ("id", "objective"):
             if key not in t:
-                _fail(f"{p}.{key}", "missing")
+                _fail(f"{p}.{key}", f"missing ({_WHAT['specification.' + key]})")
         sid = _ident(t["id"], f"{p}.id")
         if not isinstance(t["objective"], dict):
             _fail(f"{p}.objective", f"expected a table, got {type(t['objective']).__name__}")
@@ -278,7 +291,7 @@ def suite_from_dict(data: dict, path: Path | None = None) -> Suite:
         _unknown(t, _PLANT_KEYS | {"id", "group"}, p)
         for key in ("id", "group"):
             if key not in t:
-                _fail(f"{p}.{key}", "missing")
+                _fail(f"{p}.{key}", f"missing ({_WHAT['plant.' + key]})")
         plants.append(SuitePlant(_ident(t["id"], f"{p}.id"), _ident(t["group"], f"{p}.group"),
                                  {k: v for k, v in t.items() if k not in ("id", "group")}))
     _unique([q.id for q in plants], "plant")
