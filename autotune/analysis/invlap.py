@@ -35,18 +35,29 @@ class OnRays:
         return self.flat(s)
 
 
-def talbot(F: Callable[[np.ndarray], np.ndarray], t_s, n_nodes: int = 32, chunk: int = 2048) -> np.ndarray:
+def talbot(F: Callable[[np.ndarray], np.ndarray], t_s, n_nodes: int = 32, chunk: int = 2048,
+           avoid=None) -> np.ndarray:
     """``f(t) = L^-1[F](t)`` for ``t > 0`` by the fixed Talbot method (vectorized over t, in chunks
     of ``chunk`` times so the memory stays a few MB whatever the number of samples; an :class:`OnRays` F is
-    evaluated on the grid's rays)."""
+    evaluated on the grid's rays).
+
+    ``avoid``: points (the poles :func:`invert_with_poles` subtracted) that no node may come near: where the
+    contour of a t passes within NODE_CLEARANCE of one, that t takes the contour of a slightly larger or
+    smaller time (:func:`_contour_times`). The subtracted form ``F - res/(s - p)`` cancels there: the contour
+    of t = 12.8/p (M = 32) has its real node on a real pole p > 0, and the sample was NaN on the node, 170x off
+    1e-10 beside it (the unstable loop 0.5/(s - 1), p = 0.5, t = 25.6 s)."""
     t = np.asarray(t_s, dtype=float)
     if np.any(t <= 0):
         raise AnalysisError("talbot: t must be > 0")
     out = np.empty(t.shape)
     flat_t, flat_out = t.ravel(), out.reshape(-1)
     for lo in range(0, flat_t.size, chunk):
-        inv, row_s, row_w = talbot_rays(flat_t[lo:lo + chunk], n_nodes)
+        tc = flat_t[lo:lo + chunk]
+        x = tc if avoid is None else _contour_times(tc, np.asarray(avoid, dtype=complex), n_nodes)
+        inv, row_s, row_w = talbot_rays(x, n_nodes)
         w = inv[:, None] * row_w[None, :]
+        if x is not tc:   # the contour of time x at time t: the weights' e^(t s) is e^(row (t/x)), not e^row
+            w = w * np.exp((tc * inv - 1.0)[:, None] * row_s[None, :])
         if isinstance(F, OnRays):
             vals = F.rays(inv, row_s)
         else:
@@ -54,6 +65,48 @@ def talbot(F: Callable[[np.ndarray], np.ndarray], t_s, n_nodes: int = 32, chunk:
             vals = F(s.ravel()).reshape(s.shape)
         flat_out[lo:lo + chunk] = np.real(np.sum(w * vals, axis=1))
     return out
+
+
+#: a node of the contour of t is too close to a subtracted pole p within this fraction of |p| (measured on
+#: 0.5/(s - 1): 170x off at 1e-10, 1.7 % at 1e-8, ~1e-12 from 1e-6 on)
+NODE_CLEARANCE = 1e-4
+#: the relative shifts of the contour's time tried, in order, for a t whose own contour is too close
+CONTOUR_SHIFTS = (1e-2, -1e-2, 2e-2, -2e-2)
+
+
+def _contour_times(t: np.ndarray, poles: np.ndarray, n_nodes: int) -> np.ndarray:
+    """The time whose contour each t takes: t itself, unless a node ``row_k / t`` lies within NODE_CLEARANCE of a
+    pole p: then ``t (1 + eta)`` for the first eta of CONTOUR_SHIFTS that is clear (``t`` itself returned when
+    every t is clear). Node k meets p at ``t = z = row_k / p`` when z is real and positive: ``|row_k / x - p| <=
+    c |p|`` is ``|z - x| <= c x``."""
+    p = poles[np.abs(poles) > 0]
+    if p.size == 0:
+        return t
+    row, _ = _talbot_row(int(n_nodes))
+    z = (row[None, :] / p[:, None]).ravel()
+    z = z[(z.real > 0) & (np.abs(z.imag) <= 2.0 * NODE_CLEARANCE * z.real)]
+    if z.size == 0:
+        return t
+
+    def near(x):
+        return np.any(np.abs(z[None, :] - x[:, None]) <= NODE_CLEARANCE * x[:, None], axis=1)
+
+    bad = near(t)
+    if not bad.any():
+        return t
+    x = t.copy()
+    for eta in CONTOUR_SHIFTS:
+        idx = np.nonzero(bad)[0]
+        if idx.size == 0:
+            break
+        trial = t[idx] * (1.0 + eta)
+        ok = ~near(trial)
+        x[idx[ok]] = trial[ok]
+        bad[idx[ok]] = False
+    if bad.any():   # poles at relative spacings of the shifts themselves: no contour found clear
+        raise AnalysisError(f"no Talbot contour near t = {float(t[np.argmax(bad)]):.6g} s keeps its nodes clear of "
+                            "the closed-loop poles")
+    return x
 
 
 def talbot_rays(x_s: np.ndarray, n_nodes: int = 32) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -139,7 +192,7 @@ def invert_with_poles(F, t_s, poles, residues, n_nodes: int = 32, step_value: fl
     if np.any(pos):
         tp = t[pos]
         modal = np.real((res[None, :] * np.exp(np.outer(tp, p))).sum(axis=1)) if p.size else 0.0
-        out[pos] = talbot(rem, tp, n_nodes) + modal + c
+        out[pos] = talbot(rem, tp, n_nodes, avoid=p) + modal + c
     return out
 
 
