@@ -112,7 +112,7 @@ def metric_value(name: str, problem: Problem, c: FOPID, m: Margins, cache: dict,
     if which not in cache:
         if fidelity == "search":
             resp = simulate(g, c, which, problem.horizon_s, metric_step_s(g, c, problem.horizon_s, _SEARCH_DT_S),
-                            "stepping")  # the step refined where the loop's fastest mode needs it
+                            "stepping", stable=True)  # the step refined where the loop's fastest mode needs it
             cache[which] = response_metrics(resp)
         else:  # the reference method (inverse Laplace), only for the signals the metrics need
             from autotune.analysis.timeresp import reference_response
@@ -126,7 +126,7 @@ def metric_value(name: str, problem: Problem, c: FOPID, m: Margins, cache: dict,
                 cache[which] = peak_resampled(g, c, problem.horizon_s, resp, response_metrics(resp))
             except AnalysisError:  # a Kd term the reference mode cannot take, or a failed self-check: fine stepping
                 resp = simulate(g, c, which, problem.horizon_s,
-                                metric_step_s(g, c, problem.horizon_s, _CERTIFY_DT_S / 10), "stepping")
+                                metric_step_s(g, c, problem.horizon_s, _CERTIFY_DT_S / 10), "stepping", stable=True)
                 cache[which] = response_metrics(resp)
     rm = cache[which]
     if name in ("overshoot_pct", "rise_time_s", "settling_time_s"):

@@ -51,6 +51,8 @@ def test_open_loop_unstable_early_samples_are_not_swamped():
     g = FractionalTF.parse("1/(s-1)")
     long = simulate(g, pi(0.5, 0.2), "setpoint", 18.0, 1e-3, "stepping")
     short = simulate(g, pi(0.5, 0.2), "setpoint", 0.2, 1e-3, "stepping")
-    assert not short.notes and long.notes
+    # over 0.2 s the growth is not visible: the exact test's note says the loop is unstable; over 18 s it shows
+    assert [n.split(" (")[0] for n in short.notes] == ["the closed loop is not stable"]
+    assert long.notes[0].startswith("the response grows without bound")
     assert np.max(np.abs(long.y[:201] - short.y)) < 1e-12
     assert math.isfinite(long.y[-1]) and np.max(np.abs(long.y)) > 80.0

@@ -18,7 +18,7 @@ from autotune.analysis.lazy_scipy import integration_warning, quad   # scipy.int
 
 from autotune.analysis.frequency import analysis_band
 from autotune.errors import AccuracyWarning, AnalysisError
-from autotune.analysis.timeresp import (GROWTH_NOTE, STEP_LIMIT, TimeResponse, _signals, check_steps,
+from autotune.analysis.timeresp import (GROWTH_NOTE, STEP_LIMIT, UNSTABLE_NOTE, TimeResponse, _signals, check_steps,
                                         fastest_mode_rad_s, step_resolves)
 from autotune.models.controllers import FOPID
 from autotune.models.fractional_tf import FractionalTF
@@ -291,6 +291,8 @@ def response_metrics(resp: TimeResponse) -> ResponseMetrics:
     t, e, y, u = resp.t_s, resp.e, resp.y, resp.u
     if any(note.startswith(GROWTH_NOTE) for note in resp.notes):
         raise AnalysisError("the response grows without bound (an unstable loop): no step-response metrics")
+    if any(note.startswith(UNSTABLE_NOTE) for note in resp.notes):
+        raise AnalysisError("the closed loop is not stable: no step-response metrics")
     w_fast = resp.fastest_mode_rad_s
     if w_fast is not None and t.size > 1 and not step_resolves(float(t[1] - t[0]), w_fast):
         raise AnalysisError(

@@ -68,7 +68,7 @@ def search_peak_u(plant: FractionalTF, controller: FOPID, which: str, horizon_s:
         if tail <= peak:
             return peak
         n = max(_window_steps(peak, u_inf, big_m, h, n_all) or 4 * n, 2 * n)   # None: u not yet past u_inf
-    resp = simulate(plant, controller, which, horizon_s, h, "stepping")
+    resp = simulate(plant, controller, which, horizon_s, h, "stepping", stable=True)   # the caller has checked
     return search_peak_abs(plant, controller, resp)
 
 

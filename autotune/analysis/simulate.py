@@ -9,8 +9,9 @@ import numpy as np
 from autotune.analysis.derivative_action import KICK_NOTE
 from autotune.analysis.saturation import stepping_saturated
 from autotune.analysis.stepping import stated_order, stepping_linear
-from autotune.analysis.timeresp import (GROWTH_NOTE, INPUTS, STEP_LIMIT, TimeResponse, _check_grid, check_reference,
-                                        fastest_mode_rad_s, grid_note, reference_response, step_resolves)
+from autotune.analysis.timeresp import (GROWTH_NOTE, INPUTS, STEP_LIMIT, UNSTABLE_NOTE, TimeResponse, _check_grid,
+                                        check_reference, fastest_mode_rad_s, grid_note, reference_response,
+                                        step_resolves)
 from autotune.errors import AnalysisError, ModelError
 from autotune.models.controllers import FOPID, loop
 from autotune.models.fractional_tf import FractionalTF
@@ -21,7 +22,7 @@ METHODS = ("auto", "reference", "stepping", "oustaloup")
 def simulate(plant: FractionalTF, controller: FOPID, which: str = "setpoint", t_final_s: float = 20.0,
              dt_s: float = 1e-3, method: str = "auto", saturation: tuple[float, float] | None = None,
              anti_windup: str = "back-calculation", tracking_time_s: float | None = None,
-             signals: dict | None = None) -> TimeResponse:
+             signals: dict | None = None, stable: bool | None = None) -> TimeResponse:
     """Unit step response of the loop. ``auto``: the stepping for integer-order plants; for fractional-order
     plants the reference inversion, unless it cannot take the loop (incommensurate orders beyond its degree limit,
     a root cluster, ...) or its self-check fails (:func:`check_reference`): then the stepping, with a note why.
@@ -29,7 +30,49 @@ def simulate(plant: FractionalTF, controller: FOPID, which: str = "setpoint", t_
     ``saturation = (u_min, u_max)`` limits the controller output (stepping mode only).
     ``signals``: arbitrary inputs as samples on the grid, ``{"r": ..., "d": ..., "dout": ...}``
     (stepping mode; ``which`` is then only a label).
+    ``stable``: the caller's verdict on the closed loop when it has one (the tuner's evaluations: only stable
+    designs get here). None: the exact test runs, and a linear loop that is not stable says so (UNSTABLE_NOTE,
+    metrics then refuse the response) also where its growth is not visible within the horizon (slowly growing
+    modes, an oscillation on the axis).
     """
+    verdict = _Verdict(plant, controller, stable)
+    resp = _simulate(plant, controller, which, t_final_s, dt_s, method, saturation, anti_windup, tracking_time_s,
+                     signals, verdict)
+    if stable is None and saturation is None and not any(n.startswith(GROWTH_NOTE) for n in resp.notes):
+        summary = verdict.unstable_summary()
+        if summary is not None:
+            import dataclasses
+
+            note = f"{UNSTABLE_NOTE} ({summary}): the samples are its response over the horizon only; it does not settle"
+            resp = dataclasses.replace(resp, notes=(note,) + tuple(resp.notes))
+    return resp
+
+
+class _Verdict:
+    """The closed loop's stability, tested once when first asked (None when the caller gave it)."""
+
+    def __init__(self, plant: FractionalTF, controller: FOPID, known: bool | None):
+        self.plant, self.controller, self.known, self._summary = plant, controller, known, None
+
+    def unstable(self) -> bool:
+        return self.unstable_summary() is not None
+
+    def unstable_summary(self) -> str | None:
+        """The exact test's summary when the loop is not stable; None when it is (or the test cannot decide)."""
+        if self.known is None:
+            from autotune.analysis.stability import closed_loop_stability
+
+            try:
+                v = closed_loop_stability(loop(self.controller, self.plant))
+            except AnalysisError:   # undecided: the samples stand on their own
+                self.known = True
+            else:
+                self.known, self._summary = v.stable, v.summary
+        return None if self.known else (self._summary or "not stable")
+
+
+def _simulate(plant, controller, which, t_final_s, dt_s, method, saturation, anti_windup, tracking_time_s, signals,
+              verdict) -> TimeResponse:
     if signals is not None:
         if method not in ("auto", "stepping"):
             raise ModelError("arbitrary input signals are simulated by method='stepping'")
@@ -58,16 +101,17 @@ def simulate(plant: FractionalTF, controller: FOPID, which: str = "setpoint", t_
             raise ModelError("a saturated actuator is nonlinear: use method='stepping'")
         return reference_response(plant, controller, which, t_final_s, dt_s)
     if why_not_reference is None:
-        return _stepping(plant, controller, which, t_final_s, dt_s, saturation, anti_windup, tracking_time_s, signals)
+        return _stepping(plant, controller, which, t_final_s, dt_s, saturation, anti_windup, tracking_time_s, signals,
+                         verdict)
     try:
         return _stepping(plant, controller, which, t_final_s, dt_s, saturation, anti_windup, tracking_time_s, signals,
-                         (f"auto: the stepping, not the reference inversion ({why_not_reference})",))
+                         verdict, (f"auto: the stepping, not the reference inversion ({why_not_reference})",))
     except (AnalysisError, ModelError) as exc:
         raise type(exc)(f"method 'auto': the reference inversion cannot take this loop ({why_not_reference}), "
                         f"and the stepping cannot either: {exc}") from None
 
 
-def _stepping(plant, controller, which, t_final_s, dt_s, saturation, anti_windup, tracking_time_s, signals,
+def _stepping(plant, controller, which, t_final_s, dt_s, saturation, anti_windup, tracking_time_s, signals, verdict,
               notes=()) -> TimeResponse:
     t = _check_grid(t_final_s, dt_s)
     w_fast = check_step(plant, controller, float(t[1] - t[0]))
@@ -81,7 +125,7 @@ def _stepping(plant, controller, which, t_final_s, dt_s, saturation, anti_windup
             y, u, e, r = stepping_saturated(plant, controller, which, t, lo, hi, anti_windup, tracking_time_s,
                                             signals)
             label += f"; u in [{lo:g}, {hi:g}], anti-windup {anti_windup}"
-    t, r, y, u, e, more = finite_prefix(t, r, y, u, e, _unstable(plant, controller))
+    t, r, y, u, e, more = finite_prefix(t, r, y, u, e, verdict.unstable)
     delay = plant.split_delay()[2]
     return TimeResponse(t, r, y, u, e, which, label, None, None, notes + more, w_fast, delay if delay > 0 else None)
 
@@ -131,15 +175,6 @@ def finite_prefix(t, r, y, u, e, unstable=None):
             notes = (f"{GROWTH_NOTE} (an unstable loop): |y|, |u| reach {late:.3g} at "
                      f"t = {t[-1]:.6g} s",) + notes
     return t, r, y, u, e, notes
-
-
-def _unstable(plant: FractionalTF, controller: FOPID):
-    def test() -> bool:
-        from autotune.analysis.stability import closed_loop_stability
-
-        return not closed_loop_stability(loop(controller, plant)).stable
-
-    return test
 
 
 def oustaloup_response(plant: FractionalTF, controller: FOPID, which: str, t_final_s: float, dt_s: float,

@@ -201,6 +201,9 @@ def fastest_mode_rad_s(plant: FractionalTF, controller: FOPID) -> float:
 
 #: how a response that grows without bound says so (its first note); metrics refuse such a response
 GROWTH_NOTE = "the response grows without bound"
+#: how the response of a loop that is not closed-loop stable says so where its growth is not visible within the
+#: horizon (:func:`autotune.analysis.simulate.simulate`); metrics refuse such a response too
+UNSTABLE_NOTE = "the closed loop is not stable"
 
 
 def step_resolves(dt_s: float, w_fast_rad_s: float) -> bool:

@@ -110,7 +110,7 @@ def cmd_simulate(args) -> int:
         sat = (args.u_min if args.u_min is not None else -math.inf, args.u_max if args.u_max is not None else math.inf)
         if not all(map(math.isfinite, sat)):
             raise AutotuneError("give both --u-min and --u-max for a saturated actuator")
-    from autotune.analysis.timeresp import GROWTH_NOTE, grid_steps
+    from autotune.analysis.timeresp import GROWTH_NOTE, UNSTABLE_NOTE, grid_steps
 
     n_steps, exact = grid_steps(args.t_final, args.dt)   # the step cap is checked here, before any work
     if not exact:  # the CSV's grid is exactly 0, dt, ..., t-final: refuse a grid that would stop short or run past
@@ -127,7 +127,7 @@ def cmd_simulate(args) -> int:
     if resp.approximation:
         print(f"note: {resp.approximation}")
     for note in resp.notes:  # an unstable loop: the finite samples are written, the growth said on stderr
-        if note.startswith(GROWTH_NOTE):
+        if note.startswith((GROWTH_NOTE, UNSTABLE_NOTE)):
             print(f"autotune: warning: {note}", file=sys.stderr)
         else:
             print(f"note: {note}")
