@@ -1,9 +1,11 @@
 """Batch throughput: jobs per second for 32 DC-motor cases x {fopi, pi, relay_zn_pi} with 1 and 2 workers.
 
 The study is studies/dc_motor_20pct.toml's perturbation (Latin hypercube, seed 7, +-20 % on J, b, K, R, L)
-without the nominal case, and three of its strategies. Both runs happen in this process one after the other,
+without the nominal case, and three of its strategies. The runs happen in this process one after the other,
 each into a fresh run directory, timed from run_study's start to its tables (the report is not drawn). The
-two tables must agree to 1e-9 (the same study gives the same table whatever the number of workers).
+two tables must agree to 1e-9 (the same study gives the same table whatever the number of workers). A third
+run, with 2 workers, takes the tune strategies with ``warm_start = "nominal"`` (each tuned once on the nominal
+plant, every case started there: the batch runner's warm starts); its optima are compared with the cold ones.
 
 ``python -m benchmarks.batch [--cases N]`` writes results/benchmarks/batch.md.
 """
@@ -22,7 +24,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 STUDY = """schema = "autotune.study/1"
-name = "bench-batch-{cases}"
+name = "bench-batch-{cases}{suffix}"
 problem = "{problem}"
 [perturbation]
 sampling = "latin_hypercube"
@@ -37,10 +39,10 @@ R = 0.2
 L = 0.2
 [[strategy]]
 name = "fopi"
-tune = {{ family = "fopi", solver = "nlopt:LN_COBYLA" }}
+tune = {{ family = "fopi", solver = "nlopt:LN_COBYLA"{warm} }}
 [[strategy]]
 name = "pi"
-tune = {{ family = "pi" }}
+tune = {{ family = "pi"{warm} }}
 [[strategy]]
 name = "relay_zn_pi"
 relay = {{ rule = "ziegler_nichols" }}
@@ -66,22 +68,31 @@ def run(cases: int = 32) -> dict:
 
     with tempfile.TemporaryDirectory(prefix="bench-batch-") as tmp:
         tmp = Path(tmp)
-        path = tmp / "study.toml"
-        path.write_text(STUDY.format(cases=cases, problem=ROOT / "problems" / "dc_motor_table1.toml"))
-        study = load_study(path)
+        problem = ROOT / "problems" / "dc_motor_table1.toml"
+        studies = {}
+        for name, warm in (("cold", ""), ("warm", ', warm_start = "nominal"')):
+            path = tmp / f"study_{name}.toml"
+            path.write_text(STUDY.format(cases=cases, problem=problem, warm=warm,
+                                         suffix="" if name == "cold" else "-warm"))
+            studies[name] = load_study(path)
+        study = studies["cold"]
         n_jobs = len(study.cases) * len(study.strategies)
-        out = {"cases": cases, "jobs": n_jobs}
+        n_tunes = len(study.cases) * 2
+        out = {"cases": cases, "jobs": n_jobs, "tunes": n_tunes}
         tables = {}
         hashes = [code_hash()]
-        for workers in (1, 2):
+        for workers, name in ((1, "cold"), (2, "cold"), ("2w", "warm")):
             t0 = time.perf_counter()
-            df = run_study(study, tmp / f"run{workers}", jobs=workers, quiet=True, report=False)
+            df = run_study(studies[name], tmp / f"run{workers}", jobs=2 if workers == "2w" else workers, quiet=True,
+                           report=False)
             wall = time.perf_counter() - t0
             tables[workers] = df
             ok = int((df["status"] == "ok").sum())
             out[workers] = {"wall_s": wall, "jobs_per_s": n_jobs / wall, "cases_per_s": cases / wall, "ok": ok,
+                            "tunes_per_s": n_tunes / wall,
                             "job_wall_s": {s: float(df[df["strategy"] == s]["wall_s"].median())
-                                           for s in ("fopi", "pi", "relay_zn_pi")}}
+                                           for s in ("fopi", "pi", "relay_zn_pi")},
+                            "nfev": {s: float(df[df["strategy"] == s]["nfev"].median()) for s in ("fopi", "pi")}}
             hashes.append(code_hash())
         out["code_hashes"] = hashes
         a, b = tables[1], tables[2]
@@ -100,6 +111,12 @@ def run(cases: int = 32) -> dict:
         out["max_rel_diff"], out["max_rel_diff_at"] = worst, where
         out["same_status"] = bool((a["status"].to_numpy() == b["status"].to_numpy()).all())
         out["speedup"] = out[1]["wall_s"] / out[2]["wall_s"]
+        key = ["case_id", "strategy"]
+        both = b[b["strategy"] != "relay_zn_pi"].merge(tables["2w"], on=key, suffixes=("", "_warm"))
+        x, y = both["objective"].to_numpy(dtype=float), both["objective_warm"].to_numpy(dtype=float)
+        rel = (y - x) / np.maximum(np.abs(x), 1e-300)   # > 0: the warm start's optimum is higher (worse)
+        out["warm_rel_diff"] = (float(rel.min()), float(rel.max())) if x.size else (math.nan, math.nan)
+        out["warm_feasible_equal"] = bool((both["feasible"].to_numpy() == both["feasible_warm"].to_numpy()).all())
     return out
 
 
@@ -108,25 +125,34 @@ def table(r: dict) -> str:
     c2 = r[2]["cases_per_s"]
     lines = [
         f"# Batch throughput: {r['cases']} DC-motor cases (+-20 %, LHS seed 7) x {{fopi, pi, relay_zn_pi}} = "
-        f"{r['jobs']} jobs",
+        f"{r['jobs']} jobs (a third run: the tunes warm-started from the nominal optimum)",
         "",
         f"{datetime.date.today()} · Python {platform.python_version()} · {platform.machine()} · {os.cpu_count()} "
         f"CPUs · load average before the run {r.get('load', 'n/a')} · loky workers, one BLAS thread each",
         "",
-        "| workers | wall (s) | jobs/s | cases/s | jobs ok | median job wall s: fopi / pi / relay |",
-        "|---:|---:|---:|---:|---:|---|",
+        "| workers | wall (s) | jobs/s | cases/s | jobs ok | median job wall s: fopi / pi / relay | tunes/s | "
+        "median evaluations: fopi / pi |",
+        "|---|---:|---:|---:|---:|---|---:|---|",
     ]
-    for w in (1, 2):
+    for w in (1, 2, "2w"):
         x = r[w]
         jw = x["job_wall_s"]
-        lines.append(f"| {w} | {x['wall_s']:.1f} | {x['jobs_per_s']:.3f} | {x['cases_per_s']:.3f} | {x['ok']} | "
-                     f"{jw['fopi']:.2f} / {jw['pi']:.2f} / {jw['relay_zn_pi']:.2f} |")
+        label = "2, warm starts" if w == "2w" else str(w)
+        lines.append(f"| {label} | {x['wall_s']:.1f} | {x['jobs_per_s']:.3f} | {x['cases_per_s']:.3f} | {x['ok']} | "
+                     f"{jw['fopi']:.2f} / {jw['pi']:.2f} / {jw['relay_zn_pi']:.2f} | {x['tunes_per_s']:.2f} | "
+                     f"{x['nfev']['fopi']:.0f} / {x['nfev']['pi']:.0f} |")
     lines += [
         "",
         f"Speed-up from 1 to 2 workers: {s:.2f}x (target >= 1.7x: {'met' if s >= 1.7 else 'NOT met'}).",
         f"Cases (all three strategies) per second with 2 workers: {c2:.3f} (target >= 3: "
         f"{'met' if c2 >= 3 else 'NOT met'}; a case costs one FO-PI tune, one PI tune and one relay design, each "
         "certified, so the target needs each tune well under a second of CPU).",
+        f"Tunes per second with 2 workers ({r['tunes']} certified tunes over the run's whole wall time, the relay "
+        f"designs' included): cold starts {r[2]['tunes_per_s']:.2f}, warm starts {r['2w']['tunes_per_s']:.2f} (target "
+        f">= 6: {'met' if max(r[2]['tunes_per_s'], r['2w']['tunes_per_s']) >= 6 else 'NOT met'}); the warm starts' "
+        f"certified optima against the cold ones: (warm - cold) / cold from {r['warm_rel_diff'][0]:.1e} to "
+        f"{r['warm_rel_diff'][1]:.1e} (> 0: the warm start ends higher), feasibility "
+        f"{'the same' if r['warm_feasible_equal'] else 'DIFFERS'} on every case.",
         f"Same table with 1 and 2 workers: statuses {'equal' if r['same_status'] else 'DIFFER'}, largest relative "
         f"difference of a number {r['max_rel_diff']:.1e}" + (f" ({r['max_rel_diff_at']})" if r["max_rel_diff_at"] else "")
         + f" (target <= 1e-9: "
