@@ -61,3 +61,25 @@ def test_shifted_contours_are_only_taken_where_needed():
     t_star = 12.8 / 0.5
     assert np.all(np.abs(t[moved] / t_star - 1.0) <= 2 * NODE_CLEARANCE) and moved.sum() >= 1
     assert math.isclose(float(np.max(np.abs(x / t - 1.0))), 1e-2)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(17, 31), st.floats(2.0, 12.0))
+def test_the_dead_time_path_keeps_its_nodes_off_the_poles_it_subtracts(k, x0):
+    """The method of steps inverts each delay-free term with the open-loop poles outside the M = 24 contour taken
+    out (delayed_response._invert_term): a pole pair on node k of the contour of x0 gave 1.5e9 at x0 (k = 20,
+    x0 = 6). F = b/(s d(s)), d = (s - p)(s - conj p): the step response of the pair, in closed form."""
+    from autotune.analysis.delayed_response import _invert_term
+    from autotune.models.quasipolynomial import QuasiPolynomial
+
+    p = complex(_talbot_row(32)[0][k]) / x0
+    p = p.conjugate() if p.imag < 0 else p
+    sigma, w = p.real, p.imag
+    if not (sigma < 0 and w > 1e-3):
+        return
+    a, b = -2.0 * sigma, abs(p) ** 2
+    d = QuasiPolynomial.from_terms([(1.0, 2.0), (a, 1.0), (b, 0.0)])
+    x = np.linspace(0.0, x0, 401)
+    out, err, subtracted = _invert_term(lambda s: b / (s * d(s)), x, 1e-12, 0.0, np.array([p, p.conjugate()]), 1, d)
+    exact = 1.0 - np.exp(sigma * x) * (np.cos(w * x) - sigma / w * np.sin(w * x))
+    assert np.all(np.isfinite(out)) and np.max(np.abs(out - exact)) <= 1e-8, (p, subtracted, err)

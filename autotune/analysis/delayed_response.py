@@ -244,10 +244,11 @@ def _invert_term(F, x: np.ndarray, tol_x: float, jump: float, open_loop: np.ndar
         else (lambda s: minus_parts(F(s), s))
 
     vals = np.empty(xp.shape)
+    avoid = np.array([p for p, _ in parts], dtype=complex)   # no node on a subtracted pole (invlap.talbot)
     for lo in range(0, xp.size, _CHUNK):
-        vals[lo:lo + _CHUNK] = _talbot_rows(rem, xp[lo:lo + _CHUNK], 32)
+        vals[lo:lo + _CHUNK] = _talbot_rows(rem, xp[lo:lo + _CHUNK], 32, avoid)
     sub = _check_rows(xp.size)   # the check rule on a subsample
-    err = float(np.max(np.abs(vals[sub] - _talbot_rows(rem, xp[sub], 24))))
+    err = float(np.max(np.abs(vals[sub] - _talbot_rows(rem, xp[sub], 24, avoid))))
     if parts:
         modal = np.zeros(xp.shape, dtype=complex)
         for p, c in parts:
@@ -284,6 +285,6 @@ def _talbot_power_terms(evr, x: np.ndarray, n_terms: int, n_nodes: int) -> np.nd
     return out
 
 
-def _talbot_rows(F, x: np.ndarray, n_nodes: int) -> np.ndarray:
+def _talbot_rows(F, x: np.ndarray, n_nodes: int, avoid=None) -> np.ndarray:
     with np.errstate(all="ignore"):
-        return talbot(F, x, n_nodes)
+        return talbot(F, x, n_nodes, avoid=avoid if avoid is not None and len(avoid) else None)
