@@ -64,3 +64,14 @@ def test_a_caller_verdict_skips_the_test_and_saturation_is_not_judged():
     assert not _says_unstable(resp)
     sat = simulate(PODLUBNY, SLOW, "setpoint", 20.0, 1e-2, "stepping", saturation=(-2.0, 2.0))
     assert not _says_unstable(sat)   # a saturated loop is nonlinear: the linear verdict is no statement on it
+
+
+def test_a_loop_the_exact_test_cannot_decide_says_so():
+    """A biproper plant with dead time ((s + 1) e^-s / (s + 2) under C = 3): the characteristic function is of
+    neutral type, the exact test declines; the response (which grows here: |L(inf)| = 1.5 > 1) says the verdict is
+    missing instead of raising the test's error (it did, from the growth check)."""
+    g = FractionalTF.from_terms(((1.0, 1.0), (1.0, 0.0)), ((1.0, 1.0), (2.0, 0.0)), delay_s=1.0)
+    resp = simulate(g, FOPID(3.0, 0.0, 1.0), "setpoint", 10.0, 1e-2, "stepping")
+    assert any(n.startswith("closed-loop stability not decided (characteristic function is of neutral type")
+               for n in resp.notes)
+    assert not _says_unstable(resp) and np.max(np.abs(resp.y)) > 1e3

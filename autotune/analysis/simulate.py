@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -41,10 +42,11 @@ def simulate(plant: FractionalTF, controller: FOPID, which: str = "setpoint", t_
     if stable is None and saturation is None and not any(n.startswith(GROWTH_NOTE) for n in resp.notes):
         summary = verdict.unstable_summary()
         if summary is not None:
-            import dataclasses
-
             note = f"{UNSTABLE_NOTE} ({summary}): the samples are its response over the horizon only; it does not settle"
             resp = dataclasses.replace(resp, notes=(note,) + tuple(resp.notes))
+        elif verdict.undecided is not None:
+            resp = dataclasses.replace(resp, notes=tuple(resp.notes) + (
+                f"closed-loop stability not decided ({verdict.undecided}): the samples alone say how it behaves",))
     return resp
 
 
@@ -53,6 +55,7 @@ class _Verdict:
 
     def __init__(self, plant: FractionalTF, controller: FOPID, known: bool | None):
         self.plant, self.controller, self.known, self._summary = plant, controller, known, None
+        self.undecided: str | None = None   # why the exact test could not decide, when it could not
 
     def unstable(self) -> bool:
         return self.unstable_summary() is not None
@@ -64,8 +67,8 @@ class _Verdict:
 
             try:
                 v = closed_loop_stability(loop(self.controller, self.plant))
-            except AnalysisError:   # undecided: the samples stand on their own
-                self.known = True
+            except AnalysisError as exc:   # undecided: the samples stand on their own (with a note)
+                self.known, self.undecided = True, str(exc)
             else:
                 self.known, self._summary = v.stable, v.summary
         return None if self.known else (self._summary or "not stable")
