@@ -666,3 +666,17 @@ def test_polynomial_coefficients_highest_power_first_and_padded():
     for bad in ([(1.0, 1.5)], [(1.0, 1.0, 0.2)]):
         with pytest.raises(ValueError, match="integer-order"):
             QuasiPolynomial.from_terms(bad).polynomial_coefficients()
+
+
+@given(st.lists(st.tuples(st.floats(-1e3, 1e3).filter(lambda c: c != 0.0), st.sampled_from([0.0, 0.5, 1.0, 1.3, 2.0]),
+                          st.sampled_from([0.0, 0.0, 0.7])), max_size=5))
+def test_the_cached_structure_is_the_terms(terms):
+    """degree, lowest_order, has_delay and is_integer_order are computed once per quasi-polynomial (cached):
+    each equals its direct definition over the terms, also for the zero quasi-polynomial."""
+    q = QuasiPolynomial.from_terms(terms)
+    for _ in range(2):   # the first call computes, the second reads the cache
+        assert q.degree == max((t.order for t in q.terms), default=-math.inf)
+        assert q.lowest_order == min((t.order for t in q.terms), default=math.inf)
+        assert q.has_delay == any(t.delay_s > 0 for t in q.terms)
+        assert q.is_integer_order == all(float(t.order).is_integer() for t in q.terms)
+    assert (-q).degree == q.degree and q.shift(order=1.0).degree == q.degree + 1.0 if q.terms else True

@@ -142,6 +142,9 @@ class QuasiPolynomial:
     #: the hash, computed on first use (lru caches key on plants and loops: rehashing every term per lookup was
     #: ~4 % of a tune)
     _hash: int | None = field(default=None, init=False, repr=False, compare=False)
+    #: (has_delay, is_integer_order, degree, lowest_order), computed on first use (asked thousands of times per
+    #: tune, each a pass over the terms)
+    _shape: tuple | None = field(default=None, init=False, repr=False, compare=False)
 
     def __hash__(self) -> int:
         h = self._hash
@@ -149,6 +152,15 @@ class QuasiPolynomial:
             h = hash(self.terms)
             object.__setattr__(self, "_hash", h)
         return h
+
+    def _structure(self) -> tuple:
+        sh = self._shape
+        if sh is None:
+            ts = self.terms
+            sh = (any(t.delay_s > 0 for t in ts), all(float(t.order).is_integer() for t in ts),
+                  max((t.order for t in ts), default=-np.inf), min((t.order for t in ts), default=np.inf))
+            object.__setattr__(self, "_shape", sh)
+        return sh
 
     @classmethod
     def from_terms(cls, terms: Iterable, where: str = "terms") -> "QuasiPolynomial":
@@ -184,20 +196,20 @@ class QuasiPolynomial:
 
     @property
     def has_delay(self) -> bool:
-        return any(t.delay_s > 0 for t in self.terms)
+        return self._structure()[0]
 
     @property
     def is_integer_order(self) -> bool:
-        return all(float(t.order).is_integer() for t in self.terms)
+        return self._structure()[1]
 
     @property
     def degree(self) -> float:
         """Highest order present (``-inf`` for the zero quasi-polynomial)."""
-        return max((t.order for t in self.terms), default=-np.inf)
+        return self._structure()[2]
 
     @property
     def lowest_order(self) -> float:
-        return min((t.order for t in self.terms), default=np.inf)
+        return self._structure()[3]
 
     @property
     def orders(self) -> tuple[float, ...]:
