@@ -33,3 +33,14 @@ def test_both_products_give_the_inverse_series(n, seed, lead):
 def test_a_zero_leading_coefficient_is_an_analysis_error(direct):
     with pytest.raises(AnalysisError, match="leading coefficient is zero"):
         series_inverse(np.array([0.0, 1.0, 2.0]), 3, direct=direct)
+
+
+def test_the_stepping_state_space_refuses_an_improper_plant():
+    """(s^2 + 1)/(s + 1): the coefficient helper cannot pad the numerator to the denominator's degree (the loop
+    it replaced wrote the s^2 coefficient at index -1, silently)."""
+    from autotune.analysis.stepping import _state_space
+    from autotune.errors import ModelError
+    from autotune.models.fractional_tf import FractionalTF
+
+    with pytest.raises(ModelError, match="proper plant"):
+        _state_space(FractionalTF.from_terms([(1.0, 2.0), (1.0, 0.0)], [(1.0, 1.0), (1.0, 0.0)]))

@@ -141,6 +141,8 @@ def _state_space(plant: FractionalTF):
             "the stepping mode needs an integer-order plant (the controller may be fractional); "
             "use method='reference' for fractional-order plants"
         )
+    if n0.degree > d0.degree:
+        raise ModelError("the stepping mode needs a proper plant (numerator degree at most the denominator's)")
     den = d0.polynomial_coefficients()
     num = n0.polynomial_coefficients(den.size - 1)
     A, B, C, D = controllable_form(num, den)
