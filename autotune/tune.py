@@ -192,7 +192,12 @@ def _rerun_from_feasible(s, plain: PlainProblem, stats: SearchStats, r, u0, opts
         return r, 0
     extra = 0
     for fraction in FEASIBLE_RERUN_STEPS:
-        done = np.all(np.isfinite(r.x)) and np.all(plain.g(r.x) <= 1e-9) and not np.array_equal(r.x, u0)
+        # "returned its start": within the solver's own step tolerance of it, not bit-equal (the unit-box round
+        # trip moves it by an ulp: on P2_T=100 under Ms <= 1.4 the FO-PI run that stalled outside the constraints
+        # returned its SBL start 2e-18 off it, was taken for an answer, 3.6 % above the best any solver found)
+        moved = bool(np.all(np.isfinite(r.x))) and float(np.max(np.abs(np.asarray(r.x, dtype=float) - u0),
+                                                              initial=0.0)) > opts.xtol_abs
+        done = np.all(np.isfinite(r.x)) and np.all(plain.g(r.x) <= 1e-9) and moved
         if stats.best is None or done:
             break
         u0 = np.asarray(stats.best[1], dtype=float)

@@ -29,7 +29,8 @@ SAMPLE = [  # (family, plant, controller)
     ("P7", "T=5,L1=0.3", "fopi"),   # an FO-PI with dead time
     ("P3", "T=0.5", "fopi"),        # three poles (the paper's P3, no dead time)
     ("P1", "T=0.05", "fopi"),       # COBYLA stalled outside Ms <= 1.4 and returned its start (4 % high): rerun
-]
+    ("P2", "T=100", "fopi"),        # the same, but the start came back an ulp off it: taken for an answer, 3.6 %
+]                                   # high (the AMIGO comparison's best, cvxpy:CLARABEL: 58.4278)
 
 
 @pytest.mark.parametrize("family,plant,controller", SAMPLE)
