@@ -99,6 +99,11 @@ def test_the_report_tables_agree_with_the_rows(comparison, loky_run):
     rows = [r for r in rows if r["solver"] != "rules"]
     text = (out / "report.md").read_text()
     assert all(s in text for s in SOLVERS) and "ise-ms1.4" in text and "budget" in text.lower()
+    over = [r["evaluations"] for r in rows if r["evaluations"] > comparison.budget_evals]   # reruns get their own
+    if over:
+        assert f"so {len(over)} of {len(rows)} stored runs used more (at most {max(over)})" in text
+    else:
+        assert "used more" not in text
     best = {}
     for r in rows:
         if r["feasible"]:
