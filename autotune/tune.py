@@ -197,7 +197,7 @@ def _rerun_from_feasible(s, plain: PlainProblem, stats: SearchStats, r, u0, opts
         # returned its SBL start 2e-18 off it, was taken for an answer, 3.6 % above the best any solver found)
         moved = bool(np.all(np.isfinite(r.x))) and float(np.max(np.abs(np.asarray(r.x, dtype=float) - u0),
                                                               initial=0.0)) > opts.xtol_abs
-        done = np.all(np.isfinite(r.x)) and np.all(plain.g(r.x) <= 1e-9) and moved
+        done = moved and np.all(plain.g(r.x) <= 1e-9)
         if stats.best is None or done:
             break
         u0 = np.asarray(stats.best[1], dtype=float)

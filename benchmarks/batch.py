@@ -77,14 +77,13 @@ def run(cases: int = 32) -> dict:
             studies[name] = load_study(path)
         study = studies["cold"]
         n_jobs = len(study.cases) * len(study.strategies)
-        n_tunes = len(study.cases) * 2
+        n_tunes = len(study.cases) * sum(s.kind == "tune" for s in study.strategies)
         out = {"cases": cases, "jobs": n_jobs, "tunes": n_tunes}
         tables = {}
         hashes = [code_hash()]
-        for workers, name in ((1, "cold"), (2, "cold"), ("2w", "warm")):
+        for workers, jobs, name in ((1, 1, "cold"), (2, 2, "cold"), ("2w", 2, "warm")):   # "2w": the warm run's key
             t0 = time.perf_counter()
-            df = run_study(studies[name], tmp / f"run{workers}", jobs=2 if workers == "2w" else workers, quiet=True,
-                           report=False)
+            df = run_study(studies[name], tmp / f"run{workers}", jobs=jobs, quiet=True, report=False)
             wall = time.perf_counter() - t0
             tables[workers] = df
             ok = int((df["status"] == "ok").sum())

@@ -287,4 +287,4 @@ def _talbot_power_terms(evr, x: np.ndarray, n_terms: int, n_nodes: int) -> np.nd
 
 def _talbot_rows(F, x: np.ndarray, n_nodes: int, avoid=None) -> np.ndarray:
     with np.errstate(all="ignore"):
-        return talbot(F, x, n_nodes, avoid=avoid if avoid is not None and len(avoid) else None)
+        return talbot(F, x, n_nodes, avoid=avoid)

@@ -103,13 +103,14 @@ def _simulate(plant, controller, which, t_final_s, dt_s, method, saturation, ant
         if saturation is not None:
             raise ModelError("a saturated actuator is nonlinear: use method='stepping'")
         return reference_response(plant, controller, which, t_final_s, dt_s)
-    if why_not_reference is None:
-        return _stepping(plant, controller, which, t_final_s, dt_s, saturation, anti_windup, tracking_time_s, signals,
-                         verdict)
+    why = () if why_not_reference is None else (
+        f"auto: the stepping, not the reference inversion ({why_not_reference})",)
     try:
         return _stepping(plant, controller, which, t_final_s, dt_s, saturation, anti_windup, tracking_time_s, signals,
-                         verdict, (f"auto: the stepping, not the reference inversion ({why_not_reference})",))
+                         verdict, why)
     except (AnalysisError, ModelError) as exc:
+        if why_not_reference is None:
+            raise
         raise type(exc)(f"method 'auto': the reference inversion cannot take this loop ({why_not_reference}), "
                         f"and the stepping cannot either: {exc}") from None
 

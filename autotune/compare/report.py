@@ -364,11 +364,11 @@ def write_report(out, comparison, rows: list[dict]) -> Path:
         lines += ["", "No solver run has finished yet."]
         (out / "report.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
         return out / "report.md"
-    over = [int(r.get("evaluations") or 0) for r in rows
-            if comparison.budget_evals and int(r.get("evaluations") or 0) > comparison.budget_evals]
+    budget = comparison.budget_evals
+    over = [e for e in (int(r.get("evaluations") or 0) for r in rows) if budget and e > budget]
     if over:
-        lines += [f"- The budget bounds each solver call: a tune's reruns (from its best feasible search point, after a "
-                  f"failed certificate, from the stable cell of the boundary locus) get their own, so {len(over)} of "
+        lines += [f"- The budget bounds each solver call: a tune's reruns (from its best feasible search point, "
+                  f"after a failed certificate, from the stable cell of the boundary locus) get their own, so {len(over)} of "
                   f"{len(rows)} stored runs used more (at most {max(over)}); the profiles count every evaluation."]
     t = Table(comparison, rows)
     solved = int(np.sum(~np.isnan(t.best)))
