@@ -23,8 +23,8 @@ import math
 
 import numpy as np
 
-from autotune.analysis.metrics import _tail_slope, ise_parseval
-from autotune.analysis.search_peak import _DECADES, _LN10, decades_integral, loop_band
+from autotune.analysis.metrics import ise_parseval, tail_slopes
+from autotune.analysis.search_peak import _DECADES, _LN10, decades_integral, loop_band, plant_edges
 from autotune.models.controllers import FOPID
 from autotune.models.fractional_tf import FractionalTF
 
@@ -58,8 +58,7 @@ def search_ise(plant: FractionalTF, controller: FOPID, which: str = "setpoint") 
     lo, hi = loop_band(plant, controller)
     if not (1e-250 < lo and hi < 1e250):
         return ise_parseval(plant, controller, which, fast=True)
-    x_lo, k_lo = _tail_slope(g, math.log(lo), -1.0, which)
-    x_hi, k_hi = _tail_slope(g, math.log(hi), +1.0, which)
+    (x_lo, k_lo), (x_hi, k_hi) = tail_slopes(g, math.log(lo), math.log(hi), which)
     if k_lo <= 1e-9 or k_hi >= -1e-9:
         return math.inf
     i0, i1 = math.floor(x_lo / _LN10) - _DECADES[0], math.ceil(x_hi / _LN10) - _DECADES[0]
@@ -73,8 +72,8 @@ def search_ise(plant: FractionalTF, controller: FOPID, which: str = "setpoint") 
     body = decades_integral(g, spectrum(w, gg), x_a, _GL12, SEARCH_ISE_REL_TOL)
     if not math.isfinite(body):
         return ise_parseval(plant, controller, which, fast=True)
-    x_b = (_DECADES[0] + i1) * _LN10
-    g_a, g_b = g(np.array([x_a, x_b]))
+    w_e, gg_e, _ = plant_edges(plant)   # g at the decade edges x_a, x_b
+    g_a, g_b = spectrum(w_e[[i0, i1]], gg_e[[i0, i1]])
     return (body + float(g_a / k_lo - g_b / k_hi)) / math.pi
 
 

@@ -16,8 +16,8 @@ import math
 import numpy as np
 
 from autotune.analysis.frequency import analysis_band
-from autotune.analysis.metrics import (_refined_peak, _split_panels, _tail_slope, metric_step_s, refine_panels,
-                                       search_peak_abs)
+from autotune.analysis.metrics import (_refined_peak, _split_panels, metric_step_s, refine_panels, search_peak_abs,
+                                       tail_slopes)
 from autotune.errors import AnalysisError
 from autotune.models.controllers import FOPID, loop
 from autotune.models.fractional_tf import FractionalTF
@@ -112,20 +112,21 @@ def tail_decay(plant: FractionalTF, controller: FOPID, which: str) -> tuple[floa
     if not (1e-250 < lo and hi < 1e250):
         return None
     try:
-        x_lo, k_lo = _tail_slope(g, math.log(lo), -1.0, which, TAIL_SLOPE_TOL)
-        x_hi, k_hi = _tail_slope(g, math.log(hi), +1.0, which, TAIL_SLOPE_TOL)
+        (x_lo, k_lo), (x_hi, k_hi) = tail_slopes(g, math.log(lo), math.log(hi), which, TAIL_SLOPE_TOL)
     except AnalysisError:
         return None
     if not (k_lo > 1e-6 and k_hi < -1e-6):
         return None
     i0, i1 = math.floor(x_lo / _LN10) - _DECADES[0], math.ceil(x_hi / _LN10) - _DECADES[0]
     if 0 <= i0 < i1 <= _DECADES.size:   # whole decades of the plant's cached grid
-        x_lo, x_hi = (_DECADES[0] + i0) * _LN10, (_DECADES[0] + i1) * _LN10
+        x_lo = (_DECADES[0] + i0) * _LN10
         w, gg, g_w = (v[:, i0:i1] for v in _plant_decades(plant))
         body = decades_integral(g, _dw_squared(controller, which, w, gg, g_w), x_lo, _GL8, TAIL_REL_TOL)
+        w, gg, g_w = (v[[i0, i1]] for v in plant_edges(plant))   # g at the decade edges x_lo, x_hi
+        g_lo, g_hi = _dw_squared(controller, which, w, gg, g_w)
     else:
         body = _split_panels(g, x_lo, x_hi, TAIL_REL_TOL, per_decade=1, rule=_GL8)
-    g_lo, g_hi = g(np.array([x_lo, x_hi]))
+        g_lo, g_hi = g(np.array([x_lo, x_hi]))
     tails = 2.0 * float(g_lo / k_lo - g_hi / k_hi)   # counted twice: the fitted power law may be off
     m2 = (body + tails) / math.pi
     if not (math.isfinite(m2) and m2 >= 0):
@@ -218,6 +219,14 @@ def _plant_decades(plant: FractionalTF):
     return w, gg.reshape(w.shape), g_w.reshape(w.shape)
 
 
+@functools.lru_cache(maxsize=32)   # by content
+def plant_edges(plant: FractionalTF):
+    """``(w, G(jw), dG/dw)`` at the edges ``10^k`` of the decades of _DECADES (one more at the top): where the
+    search's integrals on the cached grids take their power-law tails."""
+    w = np.exp(np.arange(_DECADES[0], _DECADES[-1] + 2) * _LN10)
+    return (w,) + _plant_jw(plant, w)
+
+
 def _final_u(plant: FractionalTF, controller: FOPID, which: str) -> float | None:
     """``lim u(t)``, t -> inf (= W(0)) of a stable loop for a unit step ``which``; None when not finite or
     not stated here."""
@@ -238,4 +247,4 @@ def _final_u(plant: FractionalTF, controller: FOPID, which: str) -> float | None
     return sign * kp / (1.0 + kp * g0) if 1.0 + kp * g0 != 0 else None
 
 
-__all__ = ["search_peak_u", "tail_decay", "loop_band", "decades_integral", "TAIL_MARGIN", "MIN_WINDOW_STEPS"]
+__all__ = ["search_peak_u", "tail_decay", "loop_band", "decades_integral", "plant_edges", "TAIL_MARGIN", "MIN_WINDOW_STEPS"]
