@@ -306,3 +306,15 @@ def test_the_committed_comparison_directories_resume_with_this_code():
         meta = json.loads(meta_path.read_text())
         suite = load_suite(ROOT / meta["study_path"])
         assert meta["study_hash"] == suite.content_hash, meta_path
+
+
+def test_every_missing_key_of_a_table_in_one_error(tmp_path):
+    """A first suite meets its missing keys at once, not one run at a time: the top level's (each with what it is
+    for) and a plant's own."""
+    with pytest.raises(SuiteFileError, match=r": name, title, source, families, specification, plant: missing "
+                                             r"\(name: the suite's id.*; title: .*; plant: at least one"):
+        load_suite(_write(tmp_path, 'schema = "autotune.suite/1"\n'))
+    bare = GOOD.replace('id = "a"\n', "", 1).replace('group = "g"\n', "", 1)
+    assert bare != GOOD
+    with pytest.raises(SuiteFileError, match=r"plant\[0\]\.id, plant\[0\]\.group: missing \(id: a unique id"):
+        load_suite(_write(tmp_path, bare))

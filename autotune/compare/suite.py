@@ -181,6 +181,18 @@ def _unknown(table: dict, allowed: set[str], path: str, hint: str = ""):
         _fail(f"{where}{extra[0]}", f"unknown key (allowed: {', '.join(sorted(allowed))}){hint}")
 
 
+def _require(table: dict, keys, path: str, kind: str) -> None:
+    """Every key of ``keys`` absent from ``table``, in one error (a first suite would otherwise meet them one run at
+    a time), each with what it is for (``_WHAT[kind.key]``)."""
+    absent = [k for k in keys if k not in table]
+    if not absent:
+        return
+    where = ", ".join(f"{path}.{k}" if path else k for k in absent)
+    what = [_WHAT[f"{kind}.{k}" if kind else k] for k in absent]
+    _fail(where, "missing (" + ("; ".join(f"{k}: {w}" for k, w in zip(absent, what)) if len(absent) > 1 else what[0])
+          + ")")
+
+
 def _string(value, path: str, empty: bool = False) -> str:
     if not isinstance(value, str):
         _fail(path, f"expected a string, got {type(value).__name__}")
@@ -225,12 +237,19 @@ _WHAT = {
     "name": "the suite's id, e.g. name = \"my-plants\": it names the run directory's study",
     "title": "one line the report opens with",
     "source": "where the plants come from, a paper or a toolbox: the report cites it",
+    "families": f"a list of {', '.join(FAMILIES)}",
+    "specification": "at least one [[specification]] table",
+    "plant": "at least one [[plant]] table",
     "plant.id": "a unique id of the plant, e.g. id = \"P1_T=0.1\"",
     "plant.group": "the plant family the report breaks results down by, e.g. group = \"P1\"; the id again for a "
                    "plant of its own",
     "specification.id": "a unique id, e.g. id = \"ise-ms1.4\"",
     "specification.objective": "a table, e.g. objective = { metric = \"ise_setpoint\" }",
 }
+
+
+#: the top-level keys a suite must have
+_REQUIRED = ("name", "title", "source", "families", "specification", "plant")
 
 
 def suite_from_dict(data: dict, path: Path | None = None) -> Suite:
@@ -240,17 +259,13 @@ def suite_from_dict(data: dict, path: Path | None = None) -> Suite:
     _unknown(data, _TOP_KEYS, "")
     if data.get("schema") != SCHEMA:
         _fail("schema", f"expected {SCHEMA!r}, got {data.get('schema')!r}")
-    for key in ("name", "title", "source"):
-        if key not in data:
-            _fail(key, f"missing ({_WHAT[key]})")
+    _require(data, _REQUIRED, "", "")
     name = _ident(data["name"], "name")
     title, source = _string(data["title"], "title"), _string(data["source"], "source")
     notes = data.get("notes", [])
     if not isinstance(notes, list):
         _fail("notes", "expected an array of strings")
     notes = tuple(_string(x, f"notes[{n}]") for n, x in enumerate(notes))
-    if "families" not in data:
-        _fail("families", f"missing (a list of {', '.join(FAMILIES)})")
     families = data["families"]
     if not isinstance(families, list) or not families:
         _fail("families", f"expected a non-empty list of {', '.join(FAMILIES)}")
@@ -270,9 +285,7 @@ def suite_from_dict(data: dict, path: Path | None = None) -> Suite:
     for i, t in enumerate(_tables(data, "specification")):
         p = f"specification[{i}]"
         _unknown(t, _SPEC_KEYS, p)
-        for key in ("id", "objective"):
-            if key not in t:
-                _fail(f"{p}.{key}", f"missing ({_WHAT['specification.' + key]})")
+        _require(t, ("id", "objective"), p, "specification")
         sid = _ident(t["id"], f"{p}.id")
         if not isinstance(t["objective"], dict):
             _fail(f"{p}.objective", f"expected a table, got {type(t['objective']).__name__}")
@@ -289,9 +302,7 @@ def suite_from_dict(data: dict, path: Path | None = None) -> Suite:
     for j, t in enumerate(_tables(data, "plant")):
         p = f"plant[{j}]"
         _unknown(t, _PLANT_KEYS | {"id", "group"}, p)
-        for key in ("id", "group"):
-            if key not in t:
-                _fail(f"{p}.{key}", f"missing ({_WHAT['plant.' + key]})")
+        _require(t, ("id", "group"), p, "plant")
         plants.append(SuitePlant(_ident(t["id"], f"{p}.id"), _ident(t["group"], f"{p}.group"),
                                  {k: v for k, v in t.items() if k not in ("id", "group")}))
     _unique([q.id for q in plants], "plant")
