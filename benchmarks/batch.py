@@ -1,11 +1,13 @@
-"""Batch throughput: jobs per second for 32 DC-motor cases x {fopi, pi, relay_zn_pi} with 1 and 2 workers.
+"""Batch throughput: jobs per second for 32 DC-motor cases x {fopi, pi, relay_zn_pi} with 1 and 2 workers, and the
+32 cases x {fopi, pi} with warm starts (issue 8's target batch: >= 6 tunes per second with 2 workers).
 
 The study is studies/dc_motor_20pct.toml's perturbation (Latin hypercube, seed 7, +-20 % on J, b, K, R, L)
 without the nominal case, and three of its strategies. The runs happen in this process one after the other,
 each into a fresh run directory, timed from run_study's start to its tables (the report is not drawn). The
 two tables must agree to 1e-9 (the same study gives the same table whatever the number of workers). A third
-run, with 2 workers, takes the tune strategies with ``warm_start = "nominal"`` (each tuned once on the nominal
-plant, every case started there: the batch runner's warm starts); its optima are compared with the cold ones.
+run, with 2 workers, is the batch of issue 8's target: the cases x {fopi, pi} alone (no relay designs), tuned with
+``warm_start = "nominal"`` (each tuned once on the nominal plant, every case started there: the batch runner's warm
+starts); its optima are compared with the cold ones.
 
 ``python -m benchmarks.batch [--cases N]`` writes results/benchmarks/batch.md.
 """
@@ -43,9 +45,10 @@ tune = {{ family = "fopi", solver = "nlopt:LN_COBYLA"{warm} }}
 [[strategy]]
 name = "pi"
 tune = {{ family = "pi"{warm} }}
-[[strategy]]
+{relay}"""
+RELAY = """[[strategy]]
 name = "relay_zn_pi"
-relay = {{ rule = "ziegler_nichols" }}
+relay = { rule = "ziegler_nichols" }
 """
 NUMERIC = ("kp", "ki", "lam", "objective", "ise_setpoint", "iae_setpoint", "ise_load", "gm_db", "pm_deg", "ms",
            "u_peak_setpoint", "overshoot_pct", "settling_time_s", "max_violation")
@@ -72,25 +75,25 @@ def run(cases: int = 32) -> dict:
         studies = {}
         for name, warm in (("cold", ""), ("warm", ', warm_start = "nominal"')):
             path = tmp / f"study_{name}.toml"
-            path.write_text(STUDY.format(cases=cases, problem=problem, warm=warm,
-                                         suffix="" if name == "cold" else "-warm"))
+            path.write_text(STUDY.format(cases=cases, problem=problem, warm=warm,   # the warm run: tunes alone
+                                         suffix="" if name == "cold" else "-warm", relay=RELAY if name == "cold" else ""))
             studies[name] = load_study(path)
         study = studies["cold"]
-        n_jobs = len(study.cases) * len(study.strategies)
         n_tunes = len(study.cases) * sum(s.kind == "tune" for s in study.strategies)
-        out = {"cases": cases, "jobs": n_jobs, "tunes": n_tunes}
+        out = {"cases": cases, "jobs": len(study.cases) * len(study.strategies), "tunes": n_tunes}
         tables = {}
         hashes = [code_hash()]
         for workers, jobs, name in ((1, 1, "cold"), (2, 2, "cold"), ("2w", 2, "warm")):   # "2w": the warm run's key
             t0 = time.perf_counter()
             df = run_study(studies[name], tmp / f"run{workers}", jobs=jobs, quiet=True, report=False)
             wall = time.perf_counter() - t0
+            n_jobs = len(df)
             tables[workers] = df
             ok = int((df["status"] == "ok").sum())
             out[workers] = {"wall_s": wall, "jobs_per_s": n_jobs / wall, "cases_per_s": cases / wall, "ok": ok,
                             "tunes_per_s": n_tunes / wall,
-                            "job_wall_s": {s: float(df[df["strategy"] == s]["wall_s"].median())
-                                           for s in ("fopi", "pi", "relay_zn_pi")},
+                            "job_wall_s": {s: float(df[df["strategy"] == s]["wall_s"].median()) if (df["strategy"] == s).any()
+                                           else math.nan for s in ("fopi", "pi", "relay_zn_pi")},
                             "nfev": {s: float(df[df["strategy"] == s]["nfev"].median()) for s in ("fopi", "pi")}}
             hashes.append(code_hash())
         out["code_hashes"] = hashes
@@ -124,7 +127,7 @@ def table(r: dict) -> str:
     c2 = r[2]["cases_per_s"]
     lines = [
         f"# Batch throughput: {r['cases']} DC-motor cases (+-20 %, LHS seed 7) x {{fopi, pi, relay_zn_pi}} = "
-        f"{r['jobs']} jobs (a third run: the tunes warm-started from the nominal optimum)",
+        f"{r['jobs']} jobs (a third run: the {r['tunes']} tunes alone, warm-started from the nominal optimum)",
         "",
         f"{datetime.date.today()} · Python {platform.python_version()} · {platform.machine()} · {os.cpu_count()} "
         f"CPUs · load average before the run {r.get('load', 'n/a')} · loky workers, one BLAS thread each",
@@ -136,9 +139,10 @@ def table(r: dict) -> str:
     for w in (1, 2, "2w"):
         x = r[w]
         jw = x["job_wall_s"]
-        label = "2, warm starts" if w == "2w" else str(w)
+        label = "2, tunes alone, warm starts" if w == "2w" else str(w)
+        relay = "-" if jw["relay_zn_pi"] != jw["relay_zn_pi"] else f"{jw['relay_zn_pi']:.2f}"
         lines.append(f"| {label} | {x['wall_s']:.1f} | {x['jobs_per_s']:.3f} | {x['cases_per_s']:.3f} | {x['ok']} | "
-                     f"{jw['fopi']:.2f} / {jw['pi']:.2f} / {jw['relay_zn_pi']:.2f} | {x['tunes_per_s']:.2f} | "
+                     f"{jw['fopi']:.2f} / {jw['pi']:.2f} / {relay} | {x['tunes_per_s']:.2f} | "
                      f"{x['nfev']['fopi']:.0f} / {x['nfev']['pi']:.0f} |")
     lines += [
         "",
@@ -146,8 +150,9 @@ def table(r: dict) -> str:
         f"Cases (all three strategies) per second with 2 workers: {c2:.3f} (target >= 3: "
         f"{'met' if c2 >= 3 else 'NOT met'}; a case costs one FO-PI tune, one PI tune and one relay design, each "
         "certified, so the target needs each tune well under a second of CPU).",
-        f"Tunes per second with 2 workers ({r['tunes']} certified tunes over the run's whole wall time, the relay "
-        f"designs' included): cold starts {r[2]['tunes_per_s']:.2f}, warm starts {r['2w']['tunes_per_s']:.2f} (target "
+        f"Tunes per second with 2 workers ({r['tunes']} certified tunes over the run's whole wall time): cold starts "
+        f"{r[2]['tunes_per_s']:.2f} (the relay designs' time included), the batch of {r['cases']} motors x "
+        f"{{fopi, pi}} alone with warm starts {r['2w']['tunes_per_s']:.2f} (target "
         f">= 6: {'met' if max(r[2]['tunes_per_s'], r['2w']['tunes_per_s']) >= 6 else 'NOT met'}); the warm starts' "
         f"certified optima against the cold ones: (warm - cold) / cold from {r['warm_rel_diff'][0]:.1e} to "
         f"{r['warm_rel_diff'][1]:.1e} (> 0: the warm start ends higher), feasibility "

@@ -44,14 +44,17 @@ def test_the_startup_probe_runs_and_loads_no_scipy(monkeypatch):
 
 def test_the_batch_benchmark_runs_its_three_runs_and_compares_them(tmp_path):
     """``benchmarks.batch`` on 2 cases (not timed): the cold runs with 1 and 2 workers give the same table, the
-    warm-started run ends at the same certified optima (to the tuner's tolerance), and the table says so."""
+    warm-started run (the tunes alone, the target's batch) ends at the same certified optima (to the tuner's
+    tolerance), and the table says so."""
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""), MPLBACKEND="Agg")
     out = tmp_path / "batch.md"
     p = subprocess.run([sys.executable, "-m", "benchmarks.batch", "--cases", "2", "--out", str(out)],
                        capture_output=True, text=True, env=env, cwd=ROOT, timeout=900)
     assert p.returncode == 0, p.stderr[-3000:]
     text = out.read_text()
-    assert "| 2, warm starts |" in text and text.count("| 6 |") == 3   # 2 cases x 3 strategies, all ok
+    assert text.count("| 6 |") == 2   # the cold runs: 2 cases x 3 strategies, all ok
+    warm = next(line for line in text.splitlines() if line.startswith("| 2, tunes alone, warm starts |"))
+    assert warm.split(" | ")[4] == "4" and " / - |" in warm   # the warm run: 2 cases x {fopi, pi}, no relay
     assert "statuses equal, largest relative difference of a number 0.0e+00" in text
     lo, hi = (float(v) for v in text.split("(warm - cold) / cold from ")[1].split(" (> 0")[0].split(" to "))
     assert -1e-5 <= lo <= hi <= 1e-5, (lo, hi)
