@@ -19,7 +19,7 @@ import numpy as np
 from autotune.analysis.derivative_action import u_unbounded_at_start
 from autotune.analysis.margins import Margins, margins
 from autotune.analysis.search_ise import search_ise
-from autotune.analysis.metrics import ise_parseval, metric_step_s, response_metrics, response_peak
+from autotune.analysis.metrics import ise_parseval, metric_step_s, peak_abs, response_metrics, response_peak
 from autotune.analysis.sbl import Tester, boundary_curves, boundary_distance
 from autotune.analysis.search_peak import search_peak_u
 from autotune.analysis.simulate import simulate
@@ -147,25 +147,31 @@ def certify_step_s(g, c: FOPID, horizon_s: float) -> float:
     return tau / math.ceil(tau / dt - 1e-9) if tau > dt else dt
 
 
-#: the certificate re-samples the reference this much finer up to just past its sampled overshoot peak
+#: the certificate re-samples the reference this much finer around its sampled overshoot and |u| peaks
 PEAK_RESAMPLING = 16
 _PEAK_SAMPLES_MAX = 8_000
 
 
 def peak_resampled(g, c: FOPID, horizon_s: float, resp, rm):
     """The certificate's overshoot and peak |u| from the reference re-sampled PEAK_RESAMPLING times finer (at most
-    _PEAK_SAMPLES_MAX samples) up to just past each sampled peak: between samples the peak of a fast loop is
-    higher (3.0114 % against 3 % sampled at 2 ms on 10/(s + 4) e^-0.01s under a FO-PI, the long profile's
-    case; the sampled maximum's error falls as dt^2, 256x here; the parabola through the finest peak's
-    neighbours takes it further, but never across a kink of the dead time: on the grid (:func:`certify_step_s`),
-    a peak there is the sample, exact)."""
-    from autotune.analysis.timeresp import reference_response
+    _PEAK_SAMPLES_MAX samples) where the peak can be: between samples the peak of a fast loop is higher (3.0114 %
+    against 3 % sampled at 2 ms on 10/(s + 4) e^-0.01s under a FO-PI, the long profile's case; the sampled
+    maximum's error falls as dt^2, 256x here; the parabola through the finest peak's neighbours takes it further,
+    but never across a kink of the dead time: on the grid (:func:`certify_step_s`), a peak there is the sample,
+    exact).
+
+    Where the peak can be (a delay-free loop, whose reference is pointwise: :func:`_peak_windows`): around every
+    sample that, raised by the largest second difference beside it (8x what a smooth signal can gain between
+    samples, dt^2 |x''| / 8), reaches the sampled peak; a loop with dead time (its reference is built on a grid from
+    t = 0), or windows past _PEAK_SAMPLES_MAX samples: the whole of [0, just past the sampled peak] (the peak at
+    the latest sample: still rising at the horizon, nothing to refine)."""
+    from autotune.analysis.timeresp import reference_at, reference_response
 
     t = resp.t_s
     if t.size < 3:
         return rm
     dt = float(t[1] - t[0])
-    peaks = {}  # signal -> (its sampled peak, the end of the finer window)
+    peaks = {}  # signal -> (its sampled peak, the end of the finer window, the candidate windows)
     for name, x, wanted in (("y", resp.y, resp.input == "setpoint" and rm.overshoot_pct > 0),
                             ("u", resp.u, bool(np.isfinite(resp.u).all()))):
         if not wanted:
@@ -174,23 +180,54 @@ def peak_resampled(g, c: FOPID, horizon_s: float, resp, rm):
         i = int(np.nanargmax(ax))
         if i == t.size - 1:  # still rising at the horizon: no peak between samples to find
             continue
-        peaks[name] = (float(ax[i]), min(float(t[min(i + 2, t.size - 1)]), horizon_s))
+        peaks[name] = (float(ax[i]), min(float(t[min(i + 2, t.size - 1)]), horizon_s), _peak_windows(ax))
     if not peaks:
         return rm
-    t_end = max(e for _, e in peaks.values())  # one finer inversion for both signals
-    fine = reference_response(g, c, resp.input, t_end, max(dt / PEAK_RESAMPLING, t_end / _PEAK_SAMPLES_MAX),
-                              signals=tuple(peaks))
+    m = PEAK_RESAMPLING
+    idx = np.unique(np.concatenate([np.arange(a * m, b * m + 1) for _, _, ws in peaks.values() for a, b in ws]))
+    windowed = idx.size <= _PEAK_SAMPLES_MAX and not loop(c, g).num.has_delay
+    if windowed:
+        fine = reference_at(g, c, resp.input, idx * (dt / m), signals=tuple(peaks))
+    else:   # one finer inversion from t = 0 for both signals
+        t_end = max(e for _, e, _ in peaks.values())
+        fine = reference_response(g, c, resp.input, t_end, max(dt / m, t_end / _PEAK_SAMPLES_MAX), signals=tuple(peaks))
     check_reference(fine)
     out = {}
-    for name, (sampled, _) in peaks.items():
+    for name, (sampled, _, ws) in peaks.items():
         fx = getattr(fine, name)
-        peak = response_peak(fine, np.clip(fx, 0.0, None) if name == "y" else fx)  # refined, kinks not crossed
+        fx = np.clip(fx, 0.0, None) if name == "y" else fx
+        if windowed:   # each window on its own (a parabola never spans two), x[0] at sample a m of the fine grid
+            peak = max(peak_abs(fx[(idx >= a * m) & (idx <= b * m)], dt / m, fine.kink_period_s, first=a * m)
+                       for a, b in ws)
+        else:
+            peak = response_peak(fine, fx)  # refined, kinks not crossed
         out[name] = max(peak, sampled) if name == "y" else peak
     if "y" in out:
         rm = dataclasses.replace(rm, overshoot_pct=max(0.0, 100.0 * (out["y"] - 1.0)))
     if "u" in out:
         rm = dataclasses.replace(rm, u_peak=out["u"])
     return rm
+
+
+def _peak_windows(ax: np.ndarray) -> list[tuple[int, int]]:
+    """Sample ranges ``(a, b)`` (merged, ascending) around every sample j with ``ax[j] + bump_j >= max(ax)``,
+    ``bump_j`` the largest |second difference| at j - 1, j, j + 1: one sample either side of it. A smooth signal
+    exceeds its samples between them by at most ``dt^2 max|x''| / 8 ~ |second difference| / 8``; the grid resolves
+    the loop's fastest mode (:func:`certify_step_s`), so the second differences measure x''."""
+    n = ax.size
+    d2 = np.zeros(n)
+    d2[1:-1] = np.abs(ax[:-2] - 2.0 * ax[1:-1] + ax[2:])
+    bump = np.maximum(np.maximum(d2, np.roll(d2, 1)), np.roll(d2, -1))
+    bump[0], bump[-1] = max(d2[0], d2[1]), max(d2[-1], d2[-2])
+    cand = np.nonzero(ax + bump >= np.nanmax(ax))[0]
+    out: list[tuple[int, int]] = []
+    for j in cand.tolist():
+        a, b = max(j - 1, 0), min(j + 1, n - 1)
+        if out and a <= out[-1][1]:
+            out[-1] = (out[-1][0], max(out[-1][1], b))
+        else:
+            out.append((a, b))
+    return out
 
 
 @blas_single_threaded

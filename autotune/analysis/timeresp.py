@@ -248,8 +248,24 @@ def check_reference(resp) -> None:
                             "certified")
 
 
+def reference_at(plant: FractionalTF, controller: FOPID, which: str, times_s: np.ndarray, n_nodes: int = 32,
+                 signals: tuple[str, ...] = ("y", "e", "u")) -> TimeResponse:
+    """:func:`reference_response`'s samples at the given times (ascending, >= 0; any spacing) of a delay-free loop:
+    the inversion is pointwise, so a window far from t = 0 costs its own samples only. A loop with dead time
+    raises ``AnalysisError`` (its reference is built step by step on a uniform grid from 0)."""
+    t = np.asarray(times_s, dtype=float)
+    if t.ndim != 1 or t.size < 2 or not (np.all(np.isfinite(t)) and t[0] >= 0 and np.all(np.diff(t) > 0)):
+        raise AnalysisError("reference_at: the times must be an ascending array of at least 2 finite values >= 0")
+    if open_loop(controller, plant).num.has_delay:
+        raise AnalysisError("reference_at: a loop with dead time has its reference on a uniform grid from t = 0 only")
+    return _reference_on(plant, controller, which, t, n_nodes, signals)
+
+
 def _reference(plant, controller, which, t_final_s, dt_s, n_nodes, signals) -> TimeResponse:
-    t = _check_grid(t_final_s, dt_s)
+    return _reference_on(plant, controller, which, _check_grid(t_final_s, dt_s), n_nodes, signals)
+
+
+def _reference_on(plant, controller, which, t, n_nodes, signals) -> TimeResponse:
     c_tf = controller.tf()
     loop = c_tf.series(plant)
     loop.require_proper("loop L")
@@ -314,7 +330,8 @@ def _reference(plant, controller, which, t_final_s, dt_s, n_nodes, signals) -> T
         # (num/(s Q'), Q' ~ 0 at a multiple root) are not its modes, and subtracting them breaks the symmetry
         p_out, r_out = (poles.s[~big], res[~big]) if big.any() and t_in >= float(t[-1]) else (poles.s, res)
         vals = invert_with_poles(F, t, p_out, r_out, n_nodes, step_value=step) + poly(t)
-        vals[0] = _initial_value(num, q.shift(order=pw - 1.0) if pw != 1.0 else q)
+        if t[0] == 0.0:
+            vals[0] = _initial_value(num, q.shift(order=pw - 1.0) if pw != 1.0 else q)
         out[name] = vals
         # self-check on a subsample: a contour with fewer nodes (more nodes would amplify
         # rounding as e^(2M/5); with M = 32 the rounding floor is ~1e-11)
