@@ -36,9 +36,11 @@ def search_peak_u(plant: FractionalTF, controller: FOPID, which: str, horizon_s:
     """The search's ``sup |u|`` over ``(0, horizon_s]`` (the value of :func:`search_peak_abs` on the stepping
     response of step :func:`metric_step_s`), simulating only a window ``[0, T]`` proved to hold the peak.
 
-    Past ``T`` the tail bound of :func:`tail_decay` holds: ``|u(t) - u_inf| <= M / sqrt(t)``. The window grows
-    (at least doubling; from the bound at the lower bound ``|u(0+)|`` of the peak, or MIN_WINDOW_STEPS) until
-    that bound at ``T`` is below the window's peak, which is then the answer (nothing later is higher). Where
+    Past ``T`` the tail bound of :func:`tail_decay` holds: ``|u(t) - u_inf| <= M / sqrt(t)`` (and, for an
+    integer-order PI loop, the exponential bound of its modes, :mod:`autotune.analysis.modal_tail`). The window grows
+    (at least doubling; from the bound at the lower bound ``|u(0+)|`` of the peak, or MIN_WINDOW_STEPS; 4x while
+    |u| still rises at the window's end) until that bound at ``T`` is below the window's peak, which is then the
+    answer (nothing later is higher). Where
     the bound is not available (``M`` infinite: lam <= 1/2, a jump of u after t = 0, no final value) or the window would
     reach the horizon, the whole horizon is simulated. The samples of a window are those of the whole
     horizon's run (a causal scheme on the same grid and kernels), so the value is the same as from
@@ -52,11 +54,11 @@ def search_peak_u(plant: FractionalTF, controller: FOPID, which: str, horizon_s:
     decay = tail_decay(plant, controller, which) if controller.kd == 0.0 else None
     n = n_all
     if decay is not None:
-        u_inf, big_m = decay
+        tail = _Tail(plant, controller, which, *decay, horizon_s=n_all * h)
         d0 = float(plant_kernels(plant, h, n_all)[1][0])   # the plant's direct feedthrough, kappa0_0
         kp = controller.kp
         u0 = abs(kp / (1.0 + d0 * kp)) * (1.0 if which == "setpoint" else abs(d0) if which == "load" else 1.0)
-        n = _window_steps(u0, u_inf, big_m, h, n_all) or MIN_WINDOW_STEPS
+        n = _window_steps(u0, tail, h, n_all) or MIN_WINDOW_STEPS
     while n < n_all:
         t = np.arange(n + 1) * h
         with np.errstate(over="ignore", invalid="ignore"):
@@ -64,21 +66,54 @@ def search_peak_u(plant: FractionalTF, controller: FOPID, which: str, horizon_s:
         if not np.all(np.isfinite(u)):
             break   # the whole run says what happens (an unstable loop: cut, with a note)
         peak = _refined_peak(plant, controller, which, t, u)
-        tail = abs(u_inf) + big_m / math.sqrt(n * h)
-        if tail <= peak:
+        if tail.at(n * h) <= peak:
             return peak
-        n = max(_window_steps(peak, u_inf, big_m, h, n_all) or 4 * n, 2 * n)   # None: u not yet past u_inf
+        if int(np.argmax(np.abs(u))) == n:   # |u| still rising at the window's end: its peak is later
+            n = 4 * n
+        else:
+            n = max(_window_steps(peak, tail, h, n_all) or 4 * n, 2 * n)   # None: u not yet past u_inf
     resp = simulate(plant, controller, which, horizon_s, h, "stepping", stable=True)   # the caller has checked
     return search_peak_abs(plant, controller, resp)
 
 
-def _window_steps(peak: float, u_inf: float, big_m: float, h: float, n_all: int) -> int | None:
-    """Steps of a window past whose end the tail bound ``|u_inf| + M / sqrt(t)`` is below ``peak``
-    (``n_all``, the whole grid, when it never is within it; None when ``peak <= |u_inf|``: no window is)."""
-    gap = peak - abs(u_inf)
+#: the modal bound (:mod:`autotune.analysis.modal_tail`) is computed once M / sqrt(t) alone would need a window
+#: longer than this fraction of the horizon
+MODAL_AFTER = 0.25
+
+
+class _Tail:
+    """``|u(t) - u_inf| <= min(M / sqrt(t), B(t))`` for every t > 0: :func:`tail_decay`'s M, and the modal bound B
+    of an integer-order PI loop (:func:`autotune.analysis.modal_tail.modal_tail`; inf elsewhere), computed only
+    when M alone would need a window past MODAL_AFTER of the horizon."""
+
+    def __init__(self, plant, controller, which, u_inf: float, big_m: float, horizon_s: float):
+        self.u_inf, self.big_m, self.horizon_s = abs(u_inf), big_m, horizon_s
+        self._args, self._modal = (plant, controller, which), None
+
+    def at(self, t: float) -> float:
+        b = self.big_m / math.sqrt(t)
+        return self.u_inf + (min(b, self._modal.at(t)) if self._modal is not None else b)
+
+    def time_below(self, gap: float) -> float:
+        """A time past which ``|u(t) - u_inf| < gap`` (gap > 0)."""
+        t1 = (self.big_m / gap) ** 2
+        if t1 > MODAL_AFTER * self.horizon_s and self._args is not None:
+            from autotune.analysis.modal_tail import modal_tail
+
+            self._modal = modal_tail(*self._args)
+            self._args = None
+            if self._modal is not None and not abs(self._modal.u_inf - self.u_inf) <= 1e-9 * max(1.0, self.u_inf):
+                self._modal = None   # the modes do not end where the loop does: not this loop's bound
+        return t1 if self._modal is None else min(t1, self._modal.time_below(gap, self.horizon_s))
+
+
+def _window_steps(peak: float, tail: _Tail, h: float, n_all: int) -> int | None:
+    """Steps of a window past whose end the tail bound is below ``peak`` (``n_all``, the whole grid, when it never
+    is within it; None when ``peak <= |u_inf|``: no window is)."""
+    gap = peak - tail.u_inf
     if not gap > 0:
         return None
-    t_need = (big_m / gap) ** 2
+    t_need = tail.time_below(gap)
     if not t_need < n_all * h:
         return n_all
     return min(max(int(math.ceil(t_need / h * (1 + 1e-9))) + 1, MIN_WINDOW_STEPS), n_all)
