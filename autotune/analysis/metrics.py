@@ -460,8 +460,11 @@ def search_peak_abs(plant: FractionalTF, controller: FOPID, resp: TimeResponse) 
     return _refined_peak(plant, controller, resp.input, resp.t_s, resp.u)
 
 
-def _refined_peak(plant: FractionalTF, controller: FOPID, which: str, t: np.ndarray, u: np.ndarray) -> float:
-    """:func:`search_peak_abs` of the stepping samples ``u`` on the uniform grid ``t``."""
+def _refined_peak(plant: FractionalTF, controller: FOPID, which: str, t: np.ndarray, u: np.ndarray,
+                  fine_runs: dict | None = None) -> float:
+    """:func:`search_peak_abs` of the stepping samples ``u`` on the uniform grid ``t``. ``fine_runs``: the fine runs
+    already made for this loop and step, by window length (the windows of one search share them: a run depends
+    on its own grid only)."""
     from autotune.analysis.stepping import stepping_linear
 
     n = len(u) - 1
@@ -473,8 +476,13 @@ def _refined_peak(plant: FractionalTF, controller: FOPID, which: str, t: np.ndar
     w = min(max(PEAK_WINDOW_STEPS, i_top + 2 if i_top <= PEAK_WINDOW_STEPS else 0), n)
     m = PEAK_REFINE
     tf = np.arange(w * m + 1) * (h / m)   # finer than resp's grid, which resolves the loop's fastest mode
-    with np.errstate(over="ignore", invalid="ignore"):
-        _, uf, ef, _ = stepping_linear(plant, controller, which, tf)
+    run = None if fine_runs is None else fine_runs.get(w)
+    if run is None:
+        with np.errstate(over="ignore", invalid="ignore"):
+            run = stepping_linear(plant, controller, which, tf)
+        if fine_runs is not None:
+            fine_runs[w] = run
+    _, uf, ef, _ = run
     if not (np.all(np.isfinite(uf)) and np.all(np.isfinite(ef))):
         return peak_abs(u, h, tau)   # a response that overflows has no peak to refine (an unstable loop)
     common = min(len(uf[::m]), w + 1)

@@ -59,13 +59,14 @@ def search_peak_u(plant: FractionalTF, controller: FOPID, which: str, horizon_s:
         kp = controller.kp
         u0 = abs(kp / (1.0 + d0 * kp)) * (1.0 if which == "setpoint" else abs(d0) if which == "load" else 1.0)
         n = _window_steps(u0, tail, h, n_all) or MIN_WINDOW_STEPS
+    fine_runs: dict = {}   # the peak's fine runs over the first steps, shared by the windows
     while n < n_all:
         t = np.arange(n + 1) * h
         with np.errstate(over="ignore", invalid="ignore"):
             _, u, _, _ = stepping_linear(plant, controller, which, t, kernel_samples=n_all)
         if not np.all(np.isfinite(u)):
             break   # the whole run says what happens (an unstable loop: cut, with a note)
-        peak = _refined_peak(plant, controller, which, t, u)
+        peak = _refined_peak(plant, controller, which, t, u, fine_runs)
         if tail.at(n * h) <= peak:
             return peak
         if int(np.argmax(np.abs(u))) == n:   # |u| still rising at the window's end: its peak is later
