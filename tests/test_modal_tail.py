@@ -93,6 +93,5 @@ def test_an_optimistic_modal_bound_is_caught(monkeypatch):
     assert whole > 1.5 * 1.1
     assert search_peak_u(SEED_MOTOR, c, "setpoint", 20.0, 5e-3) == pytest.approx(whole, rel=1e-12)
     monkeypatch.setattr(mt, "MODAL_MARGIN", 1e-3)
-    monkeypatch.setattr(search_peak, "MODAL_AFTER", 0.0)
-    monkeypatch.setattr(search_peak, "TAIL_MARGIN", search_peak.TAIL_MARGIN * 1e3)   # M / sqrt(t) out of the way
+    monkeypatch.setattr(search_peak, "FURTHER_BOUND_AFTER", float("inf"))   # the modes' bound alone (lam = 1: first)
     assert search_peak_u(SEED_MOTOR, c, "setpoint", 20.0, 5e-3) < whole * (1 - 1e-2)

@@ -57,20 +57,23 @@ def modal_tail(plant: FractionalTF, controller: FOPID, which: str) -> ModalTail 
             ("setpoint", "load", "output") or plant.num.has_delay or plant.den.has_delay
             or not (plant.num.is_integer_order and plant.den.is_integer_order)):
         return None
-    n, d = plant.num.polynomial_coefficients(), plant.den.polynomial_coefficients()
+    n, d = plant.num.polynomial_coefficients(), plant.den.polynomial_coefficients()   # highest power first
     a = np.array([controller.kp, controller.ki])
-    q = np.polyadd(np.polymul([1.0, 0.0], d), np.polymul(a, n))
-    p = np.polymul(a, n if which == "load" else d) * (1.0 if which == "setpoint" else -1.0)
+    sd, an = np.append(d, 0.0), np.convolve(a, n)        # s D and (Kp s + Ki) N
+    size = max(sd.size, an.size)
+    q = np.pad(sd, (size - sd.size, 0)) + np.pad(an, (size - an.size, 0))
+    p = np.convolve(a, n if which == "load" else d) * (1.0 if which == "setpoint" else -1.0)
     with np.errstate(all="ignore"):
         poles = np.roots(q)
         if poles.size == 0 or not np.all(np.isfinite(poles)) or not np.all(poles.real < 0):
             return None
         scale = float(np.max(np.abs(poles)))
-        gaps = np.abs(poles[:, None] - poles[None, :]) + np.eye(poles.size) * np.inf
+        gaps = np.abs(poles[:, None] - poles[None, :]) + np.diag(np.full(poles.size, np.inf))
         if float(np.min(gaps)) < CLUSTER_REL * scale:
             return None
-        res = np.polyval(p, poles) / (poles * np.polyval(np.polyder(q), poles))
-        u_inf = float(np.polyval(p, 0.0) / np.polyval(q, 0.0))
+        dq = q[:-1] * np.arange(q.size - 1, 0, -1)          # Q'
+        res = np.polyval(p, poles) / (poles * np.polyval(dq, poles))
+        u_inf = float(p[-1] / q[-1])                       # W(0) = P(0) / Q(0)
     if not (np.all(np.isfinite(res)) and math.isfinite(u_inf)):
         return None
     return ModalTail(u_inf, MODAL_MARGIN * np.abs(res), poles.real.copy())

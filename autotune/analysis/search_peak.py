@@ -51,10 +51,9 @@ def search_peak_u(plant: FractionalTF, controller: FOPID, which: str, horizon_s:
 
     h = metric_step_s(plant, controller, horizon_s, dt_s)
     n_all = int(round(horizon_s / h))
-    decay = tail_decay(plant, controller, which) if controller.kd == 0.0 else None
+    tail = _Tail(plant, controller, which, n_all * h) if controller.kd == 0.0 else None
     n = n_all
-    if decay is not None:
-        tail = _Tail(plant, controller, which, *decay, horizon_s=n_all * h)
+    if tail is not None and tail.available:
         d0 = float(plant_kernels(plant, h, n_all)[1][0])   # the plant's direct feedthrough, kappa0_0
         kp = controller.kp
         u0 = abs(kp / (1.0 + d0 * kp)) * (1.0 if which == "setpoint" else abs(d0) if which == "load" else 1.0)
@@ -77,19 +76,47 @@ def search_peak_u(plant: FractionalTF, controller: FOPID, which: str, horizon_s:
     return search_peak_abs(plant, controller, resp)
 
 
-#: the modal bound (:mod:`autotune.analysis.modal_tail`) is computed once M / sqrt(t) alone would need a window
-#: longer than this fraction of the horizon
-MODAL_AFTER = 0.25
+#: a further tail bound is computed once the ones at hand would need a window longer than this fraction of the
+#: horizon
+FURTHER_BOUND_AFTER = 0.25
 
 
 class _Tail:
-    """``|u(t) - u_inf| <= min(M / sqrt(t), B(t))`` for every t > 0: :func:`tail_decay`'s M, and the modal bound B
-    of an integer-order PI loop (:func:`autotune.analysis.modal_tail.modal_tail`; inf elsewhere), computed only
-    when M alone would need a window past MODAL_AFTER of the horizon."""
+    """``|u(t) - u_inf| <= min(M / sqrt(t), B(t))`` for every t > 0, whichever of the two is stated: :func:`tail_decay`'s
+    M, and the modal bound B of an integer-order PI loop (:func:`autotune.analysis.modal_tail.modal_tail`, first for
+    lam = 1: far tighter past the transient, and cheaper). Each is computed when needed: the first that is stated,
+    the next once a window from those at hand would be longer than FURTHER_BOUND_AFTER of the horizon."""
 
-    def __init__(self, plant, controller, which, u_inf: float, big_m: float, horizon_s: float):
-        self.u_inf, self.big_m, self.horizon_s = abs(u_inf), big_m, horizon_s
-        self._args, self._modal = (plant, controller, which), None
+    def __init__(self, plant, controller, which, horizon_s: float):
+        self.horizon_s, self._args = horizon_s, (plant, controller, which)
+        self._u_inf = _final_u(plant, controller, which)   # signed; None: no tail bound (u grows, G(0) = 0)
+        self.big_m, self._modal = math.inf, None
+        self._todo = ["modal", "power"] if controller.lam == 1.0 else ["power"]
+        while self._todo and not self.available:
+            self._next()
+
+    @property
+    def available(self) -> bool:
+        return self._u_inf is not None and (math.isfinite(self.big_m) or self._modal is not None)
+
+    @property
+    def u_inf(self) -> float:
+        return abs(self._u_inf)
+
+    def _next(self) -> None:
+        if self._u_inf is None:
+            self._todo = []
+            return
+        kind = self._todo.pop(0)
+        if kind == "power":
+            decay = tail_decay(*self._args)
+            self.big_m = decay[1] if decay is not None else math.inf
+        else:
+            from autotune.analysis.modal_tail import modal_tail
+
+            b = modal_tail(*self._args)
+            if b is not None and abs(b.u_inf - self._u_inf) <= 1e-9 * max(1.0, abs(self._u_inf)):
+                self._modal = b   # else the modes do not end where the loop does: not this loop's bound
 
     def at(self, t: float) -> float:
         b = self.big_m / math.sqrt(t)
@@ -97,15 +124,13 @@ class _Tail:
 
     def time_below(self, gap: float) -> float:
         """A time past which ``|u(t) - u_inf| < gap`` (gap > 0)."""
-        t1 = (self.big_m / gap) ** 2
-        if t1 > MODAL_AFTER * self.horizon_s and self._args is not None:
-            from autotune.analysis.modal_tail import modal_tail
-
-            self._modal = modal_tail(*self._args)
-            self._args = None
-            if self._modal is not None and not abs(self._modal.u_inf - self.u_inf) <= 1e-9 * max(1.0, self.u_inf):
-                self._modal = None   # the modes do not end where the loop does: not this loop's bound
-        return t1 if self._modal is None else min(t1, self._modal.time_below(gap, self.horizon_s))
+        while True:
+            t = (self.big_m / gap) ** 2
+            if self._modal is not None:
+                t = min(t, self._modal.time_below(gap, self.horizon_s))
+            if not (t > FURTHER_BOUND_AFTER * self.horizon_s and self._todo):
+                return t
+            self._next()
 
 
 def _window_steps(peak: float, tail: _Tail, h: float, n_all: int) -> int | None:
