@@ -33,11 +33,12 @@ bench: $(STAMP)
 
 # The solver comparisons of results/solver_comparison/ (issue 12): every installed solver on the AMIGO test batch and
 # the fractional-order suite, min ISE s.t. Ms <= 1.4 and 2.0, PI and FO-PI, 400 evaluations per run (100 (n + 1)),
-# 3 seeds of each stochastic solver; many CPU-hours on 2 cores. Interrupted, the same command resumes.
-COMPARE := compare-solvers --specifications ise-ms1.4,ise-ms2.0 --budget-evals 400 --repeats 3 --jobs 2
+# 3 seeds of each stochastic solver on the FO suite, one (seed 0) on the AMIGO batch's 532 problems (the committed
+# reports); many CPU-hours on 2 cores. Interrupted, the same command resumes.
+COMPARE := compare-solvers --specifications ise-ms1.4,ise-ms2.0 --budget-evals 400 --jobs 2
 compare: $(STAMP)
-	MPLBACKEND=Agg $(VENV)/bin/autotune $(COMPARE) problems/suites/fractional.toml --out results/solver_comparison/fractional
-	MPLBACKEND=Agg $(VENV)/bin/autotune $(COMPARE) problems/suites/amigo.toml --out results/solver_comparison/amigo
+	MPLBACKEND=Agg $(VENV)/bin/autotune $(COMPARE) --repeats 3 problems/suites/fractional.toml --out results/solver_comparison/fractional
+	MPLBACKEND=Agg $(VENV)/bin/autotune $(COMPARE) --repeats 1 problems/suites/amigo.toml --out results/solver_comparison/amigo
 
 clean:
 	rm -rf $(VENV) .pytest_cache .hypothesis

@@ -129,8 +129,12 @@ def one() -> dict:
     from autotune.models.controllers import FOPID
     from benchmarks import peer_workflow as pw
 
+    from autotune.analysis.threads import single_blas_thread
+
     problem = load_problem(PROBLEM)
-    res: dict = {"load_start": os.getloadavg()[0], "per_metric_ms": _per_metric(problem), "certificate_ms": {},
+    with single_blas_thread():   # as inside tune(): the BLAS limit set once, not at each metric's call
+        per_metric = _per_metric(problem)
+    res: dict = {"load_start": os.getloadavg()[0], "per_metric_ms": per_metric, "certificate_ms": {},
                  "certificate_cpu_ms": {}, "tunes": [], "baseline": []}
     for fam in ("fopi", "pi"):
         pf = at.with_family(problem, fam)

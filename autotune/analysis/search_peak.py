@@ -40,9 +40,8 @@ def search_peak_u(plant: FractionalTF, controller: FOPID, which: str, horizon_s:
     integer-order PI loop, the exponential bound of its modes, :mod:`autotune.analysis.modal_tail`). The window grows
     (at least doubling; from the bound at the lower bound ``|u(0+)|`` of the peak, or MIN_WINDOW_STEPS; 4x while
     |u| still rises at the window's end) until that bound at ``T`` is below the window's peak, which is then the
-    answer (nothing later is higher). Where
-    the bound is not available (``M`` infinite: lam <= 1/2, a jump of u after t = 0, no final value) or the window would
-    reach the horizon, the whole horizon is simulated. The samples of a window are those of the whole
+    answer (nothing later is higher). Where no bound is available (``M`` infinite: lam <= 1/2, a jump of u after
+    t = 0, no final value; and no modes) or the window would reach the horizon, the whole horizon is simulated. The samples of a window are those of the whole
     horizon's run (a causal scheme on the same grid and kernels), so the value is the same as from
     ``simulate`` over the horizon. For a stable loop (the caller has checked: the bound assumes it).
     """
