@@ -75,8 +75,9 @@ def run(cases: int = 32) -> dict:
         studies = {}
         for name, warm in (("cold", ""), ("warm", ', warm_start = "nominal"')):
             path = tmp / f"study_{name}.toml"
-            path.write_text(STUDY.format(cases=cases, problem=problem, warm=warm,   # the warm run: tunes alone
-                                         suffix="" if name == "cold" else "-warm", relay=RELAY if name == "cold" else ""))
+            cold = name == "cold"   # the warm run: the tunes alone
+            path.write_text(STUDY.format(cases=cases, problem=problem, warm=warm, suffix="" if cold else "-warm",
+                                         relay=RELAY if cold else ""))
             studies[name] = load_study(path)
         study = studies["cold"]
         n_tunes = len(study.cases) * sum(s.kind == "tune" for s in study.strategies)
@@ -92,8 +93,9 @@ def run(cases: int = 32) -> dict:
             ok = int((df["status"] == "ok").sum())
             out[workers] = {"wall_s": wall, "jobs_per_s": n_jobs / wall, "cases_per_s": cases / wall, "ok": ok,
                             "tunes_per_s": n_tunes / wall,
-                            "job_wall_s": {s: float(df[df["strategy"] == s]["wall_s"].median()) if (df["strategy"] == s).any()
-                                           else math.nan for s in ("fopi", "pi", "relay_zn_pi")},
+                            "job_wall_s": {s: float(df[df["strategy"] == s]["wall_s"].median())
+                                           if (df["strategy"] == s).any() else math.nan
+                                           for s in ("fopi", "pi", "relay_zn_pi")},
                             "nfev": {s: float(df[df["strategy"] == s]["nfev"].median()) for s in ("fopi", "pi")}}
             hashes.append(code_hash())
         out["code_hashes"] = hashes

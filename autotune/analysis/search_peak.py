@@ -41,9 +41,10 @@ def search_peak_u(plant: FractionalTF, controller: FOPID, which: str, horizon_s:
     (at least doubling; from the bound at the lower bound ``|u(0+)|`` of the peak, or MIN_WINDOW_STEPS; 4x while
     |u| still rises at the window's end) until that bound at ``T`` is below the window's peak, which is then the
     answer (nothing later is higher). Where no bound is available (``M`` infinite: lam <= 1/2, a jump of u after
-    t = 0, no final value; and no modes) or the window would reach the horizon, the whole horizon is simulated. The samples of a window are those of the whole
-    horizon's run (a causal scheme on the same grid and kernels), so the value is the same as from
-    ``simulate`` over the horizon. For a stable loop (the caller has checked: the bound assumes it).
+    t = 0, no final value; and no modes) or the window would reach the horizon, the whole horizon is simulated.
+    The samples of a window are those of the whole horizon's run (a causal scheme on the same grid and kernels), so
+    the value is the same as from ``simulate`` over the horizon. For a stable loop (the caller has checked: the
+    bounds assume it).
     """
     from autotune.analysis.simulate import simulate
     from autotune.analysis.stepping import plant_kernels, stepping_linear
@@ -81,10 +82,11 @@ FURTHER_BOUND_AFTER = 0.25
 
 
 class _Tail:
-    """``|u(t) - u_inf| <= min(M / sqrt(t), B(t))`` for every t > 0, whichever of the two is stated: :func:`tail_decay`'s
-    M, and the modal bound B of an integer-order PI loop (:func:`autotune.analysis.modal_tail.modal_tail`, first for
-    lam = 1: far tighter past the transient, and cheaper). Each is computed when needed: the first that is stated,
-    the next once a window from those at hand would be longer than FURTHER_BOUND_AFTER of the horizon."""
+    """``|u(t) - u_inf| <= min(M / sqrt(t), B(t))`` for every t > 0, whichever of the two is stated:
+    :func:`tail_decay`'s M, and the modal bound B of an integer-order PI loop
+    (:func:`autotune.analysis.modal_tail.modal_tail`, first for lam = 1: far tighter past the transient, and
+    cheaper). Each is computed when needed: the first that is stated, the next once a window from those at hand
+    would be longer than FURTHER_BOUND_AFTER of the horizon."""
 
     def __init__(self, plant, controller, which, horizon_s: float):
         self.horizon_s, self._args = horizon_s, (plant, controller, which)
@@ -307,4 +309,5 @@ def _final_u(plant: FractionalTF, controller: FOPID, which: str) -> float | None
     return sign * kp / (1.0 + kp * g0) if 1.0 + kp * g0 != 0 else None
 
 
-__all__ = ["search_peak_u", "tail_decay", "loop_band", "decades_integral", "plant_edges", "TAIL_MARGIN", "MIN_WINDOW_STEPS"]
+__all__ = ["search_peak_u", "tail_decay", "loop_band", "decades_integral", "plant_edges", "TAIL_MARGIN",
+           "MIN_WINDOW_STEPS"]
