@@ -19,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import io
 import re
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
@@ -26,6 +27,16 @@ from typing import Callable, Sequence
 ROOT = Path(__file__).resolve().parents[2]
 TABLE1 = str(ROOT / "problems" / "dc_motor_table1.toml")
 EQ9 = str(ROOT / "problems" / "dc_motor_eq9.toml")
+
+
+def problem_file(name: str, expr: str, family: str = "pi", kp=(0, 10), ki=(0, 10), lam=None) -> str:
+    """The path of a minimal problem file in a fresh temporary directory: the plant ``expr``, the ``family``'s box
+    (``lam`` bounds for a FO family), min ISE of the setpoint step."""
+    p = Path(tempfile.mkdtemp(prefix=f"{name}-")) / f"{name}.toml"
+    box = f"kp = [{kp[0]}, {kp[1]}]\nki = [{ki[0]}, {ki[1]}]\n" + (f"lam = [{lam[0]}, {lam[1]}]\n" if lam else "")
+    p.write_text(f'schema = "autotune.problem/1"\nname = "{name}"\n[plant]\nexpr = "{expr}"\n[controller]\n'
+                 f'family = "{family}"\n{box}[objective]\nmetric = "ise_setpoint"\n')
+    return str(p)
 
 
 @dataclass(frozen=True)

@@ -21,12 +21,10 @@ infinite one, or (``axis-resonance-bounded-gain``, ``axis-resonance-both-sides``
 from __future__ import annotations
 
 import math
-import tempfile
-from pathlib import Path
 
 import numpy as np
 
-from tests.bad_input_cases import Case, cli_case, value_case
+from tests.bad_input_cases import Case, cli_case, problem_file, value_case
 
 # ----- independent references --------------------------------------------------------------
 
@@ -301,19 +299,10 @@ def _ms_undamped():
     return margins(_tf("1/(s^2 + 1)"))  # Q = s^2 + 2: closed-loop poles at +-j sqrt(2), |S| unbounded
 
 
-def _cli_problem(expr: str) -> str:
-    d = Path(tempfile.mkdtemp(prefix="axis-"))
-    p = d / "undamped.toml"
-    p.write_text('schema = "autotune.problem/1"\nname = "undamped"\n[plant]\n'
-                 f'expr = "{expr}"\n[controller]\nfamily = "pi"\nkp = [0, 10]\nki = [0, 10]\n'
-                 '[objective]\nmetric = "ise_setpoint"\n')
-    return str(p)
-
-
 def _cli_undamped() -> Case:
     # PI 2 + 1/s on 1/((s^2+4)(s+1)): Q = s^4 + s^3 + 4 s^2 + (4 + 2k) s + k, Routh row s^2: -2k < 0
     def run():
-        cli_case("axis-cli-analyze-undamped", ["analyze", _cli_problem("1/((s^2+4)*(s+1))"), "--kp", "2", "--ki", "1",
+        cli_case("axis-cli-analyze-undamped", ["analyze", problem_file("undamped", "1/((s^2+4)*(s+1))"), "--kp", "2", "--ki", "1",
                                                "--no-metrics"], exit=0,
                  stdout=r"GM\s+nan dB[\s\S]*UNSTABLE: 2 closed-loop[\s\S]*imaginary axis at w = 2 rad/s[\s\S]*"
                         r"none \(unstable for every gain\)").run()

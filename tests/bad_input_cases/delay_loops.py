@@ -17,13 +17,11 @@ the Ms grid, resolved the peak) and stays as a regression guard.
 from __future__ import annotations
 
 import math
-import tempfile
-from pathlib import Path
 
 import numpy as np
 
 from autotune.errors import AnalysisError
-from tests.bad_input_cases import Case, cli_case, raises_case, value_case
+from tests.bad_input_cases import Case, cli_case, problem_file, raises_case, value_case
 
 
 def _lambert(k_gain: float) -> int:
@@ -117,18 +115,10 @@ def _two_delays():
                         QuasiPolynomial.from_terms([(1, 1), (1, 0)]))
 
 
-def _cli_problem() -> str:
-    d = Path(tempfile.mkdtemp(prefix="delay-"))
-    p = d / "fast.toml"
-    p.write_text('schema = "autotune.problem/1"\nname = "fast"\n[plant]\nexpr = "exp(-s)/(s+1)"\n'
-                 '[controller]\nfamily = "pi"\nkp = [0, 10]\nki = [0, 10]\n[objective]\nmetric = "ise_setpoint"\n')
-    return str(p)
-
-
 def _cli_pi1e5() -> Case:
     # 31832: the Lambert W count of the P loop (the integral term moves only the root at 0, into the LHP)
     def run():
-        cli_case("delay-cli-analyze-pi1e5", ["analyze", _cli_problem(), "--kp", "1e5", "--ki", "1", "--no-metrics"],
+        cli_case("delay-cli-analyze-pi1e5", ["analyze", problem_file("fast", "exp(-s)/(s+1)"), "--kp", "1e5", "--ki", "1", "--no-metrics"],
                  exit=0, stdout=r"UNSTABLE: 31832 closed-loop[\s\S]*23217[0-9][0-9] more up to [\s\S]*not listed").run()
 
     return Case("delay-cli-analyze-pi1e5", run, timeout_s=30.0)

@@ -19,13 +19,11 @@ no ``summary`` on the verdict.
 from __future__ import annotations
 
 import math
-import tempfile
-from pathlib import Path
 
 import numpy as np
 from scipy.optimize import brentq
 
-from tests.bad_input_cases import Case, cli_case, raises_case, value_case
+from tests.bad_input_cases import Case, cli_case, problem_file, raises_case, value_case
 
 # ----- independent references (factored form) ----------------------------------------------
 
@@ -189,19 +187,10 @@ def _no_axis_note():
                       lambda m: not any("imaginary axis" in n for n in m.notes) and len(m.phase_crossovers_rad_s) == 15)
 
 
-def _cli_problem(expr: str) -> str:
-    d = Path(tempfile.mkdtemp(prefix="hideg-"))
-    p = d / "high_degree.toml"
-    p.write_text('schema = "autotune.problem/1"\nname = "high-degree"\n[plant]\n'
-                 f'expr = "{expr}"\n[controller]\nfamily = "pi"\nkp = [0, 10]\nki = [0, 10]\n'
-                 '[objective]\nmetric = "ise_setpoint"\n')
-    return str(p)
-
-
 def _cli_symptom() -> Case:
     def run():
         r = ref_margins(SYMPTOM)
-        cli_case("hideg-cli-analyze-60", ["analyze", _cli_problem("1/(0.01 s + 1)^60"), "--kp", "1", "--ki", "1",
+        cli_case("hideg-cli-analyze-60", ["analyze", problem_file("high-degree", "1/(0.01 s + 1)^60"), "--kp", "1", "--ki", "1",
                                           "--no-metrics"], exit=0,
                  stdout=r"stability stable: 0 closed-loop", check=lambda res: _cli_check(res, r)).run()
 

@@ -12,10 +12,8 @@ passed before and guard against over-reach.
 from __future__ import annotations
 
 import math
-import tempfile
-from pathlib import Path
 
-from tests.bad_input_cases import Case, cli_case, value_case
+from tests.bad_input_cases import Case, cli_case, problem_file, value_case
 
 
 def _verdict(plant, kp, ki, lam=1.0, kd=0.0):
@@ -30,15 +28,6 @@ def _margins(plant, kp=1.0, ki=0.0, lam=1.0):
     from autotune.models import FOPID, FractionalTF, loop
 
     return margins(loop(FOPID(kp, ki, lam), FractionalTF.parse(plant)))
-
-
-def _problem(expr: str, ki=(0.5, 4.0)) -> str:
-    d = Path(tempfile.mkdtemp(prefix="internal-"))
-    p = d / "p.toml"
-    p.write_text('schema = "autotune.problem/1"\nname = "internal"\n[plant]\n'
-                 f'expr = "{expr}"\n[controller]\nfamily = "pi"\nkp = [0, 2]\nki = [{ki[0]}, {ki[1]}]\n'
-                 '[objective]\nmetric = "ise_setpoint"\n')
-    return str(p)
 
 
 def _cli(id, args_fn, **kw) -> Case:
@@ -89,7 +78,7 @@ CASES = [
     value_case("internal-gm-none-with-cancellation", lambda: _margins("s/(s^2 + 2 s + 1)", 1.0, 1.0),
                lambda m: math.isnan(m.gm_db) and any("cancel s^1" in n for n in m.notes)),
     # the CLI says it, and computes no metrics for it
-    _cli("internal-cli-analyze", lambda: ["analyze", _problem("s/(s^2 + 2*s + 1)"), "--kp", "1", "--ki", "1"], exit=0,
+    _cli("internal-cli-analyze", lambda: ["analyze", problem_file("internal", "s/(s^2 + 2*s + 1)", kp=(0, 2), ki=(0.5, 4.0)), "--kp", "1", "--ki", "1"], exit=0,
          stdout=r"stability NOT INTERNALLY STABLE: C and G cancel s\^1 at s = 0[\s\S]*metrics   none"),
     # the tuner: every Ki in [0.5, 4] cancels the zero: no stabilising design, and the certificate says why
     value_case("internal-tune-no-stabilising-design", lambda: _tune_status("s/(s^2 + 2 s + 1)"),

@@ -17,23 +17,14 @@ from autotune.compare.suite import SuiteFileError, load_suite
 from autotune.errors import ModelError
 from autotune.models import FOPID, FractionalTF
 
-from tests.bad_input_cases import Case, cli_case, raises_case, value_case
+from tests.bad_input_cases import Case, cli_case, problem_file, raises_case, value_case
 
 _PODLUBNY = "1/(0.8*s^2.2 + 0.5*s^0.9 + 1)"
 
 
-def _problem(expr: str) -> str:
-    d = Path(tempfile.mkdtemp(prefix="trust-"))
-    p = d / "p.toml"
-    p.write_text('schema = "autotune.problem/1"\nname = "trust"\n[plant]\n'
-                 f'expr = "{expr}"\n[controller]\nfamily = "fopi"\nkp = [0, 10]\nki = [0, 10]\nlam = [0.1, 1.9]\n'
-                 '[objective]\nmetric = "ise_setpoint"\n')
-    return str(p)
-
-
 def _cli_simulate(id: str, lam: str, **expect) -> Case:
     def run():
-        p = _problem(_PODLUBNY)
+        p = problem_file("trust", _PODLUBNY, family="fopi", lam=(0.1, 1.9))
         cli_case(id, ["simulate", p, "--kp", "1", "--ki", "0.5", "--lam", lam, "--t-final", "5", "--dt", "0.01",
                       "--out", str(Path(p).parent / "s.csv")], exit=0, **expect).run()
     return Case(id, run)
