@@ -215,10 +215,8 @@ def _peak_windows(ax: np.ndarray) -> list[tuple[int, int]]:
     exceeds its samples between them by at most ``dt^2 max|x''| / 8 ~ |second difference| / 8``; the grid resolves
     the loop's fastest mode (:func:`certify_step_s`), so the second differences measure x''."""
     n = ax.size
-    d2 = np.zeros(n)
-    d2[1:-1] = np.abs(ax[:-2] - 2.0 * ax[1:-1] + ax[2:])
-    bump = np.maximum(np.maximum(d2, np.roll(d2, 1)), np.roll(d2, -1))
-    bump[0], bump[-1] = max(d2[0], d2[1]), max(d2[-1], d2[-2])
+    d2 = np.pad(np.abs(ax[:-2] - 2.0 * ax[1:-1] + ax[2:]), 2)   # at samples -1 .. n (0 where not defined)
+    bump = np.maximum(np.maximum(d2[:-2], d2[1:-1]), d2[2:])
     cand = np.nonzero(ax + bump >= np.nanmax(ax))[0]
     out: list[tuple[int, int]] = []
     for j in cand.tolist():

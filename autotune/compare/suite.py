@@ -209,9 +209,7 @@ def _ident(value, path: str) -> str:
 
 
 def _tables(data: dict, key: str) -> list[dict]:
-    value = data.get(key)
-    if value is None:
-        _fail(key, f"missing (at least one [[{key}]] table)")
+    value = data[key]   # present: _require checked
     if not isinstance(value, list) or not all(isinstance(t, dict) for t in value):
         _fail(key, f"expected an array of tables [[{key}]]")
     if not value:
