@@ -180,13 +180,17 @@ def peak_resampled(g, c: FOPID, horizon_s: float, resp, rm):
         i = int(np.nanargmax(ax))
         if i == t.size - 1:  # still rising at the horizon: no peak between samples to find
             continue
-        peaks[name] = (float(ax[i]), min(float(t[min(i + 2, t.size - 1)]), horizon_s), _peak_windows(ax))
+        peaks[name] = (float(ax[i]), min(float(t[min(i + 2, t.size - 1)]), horizon_s),
+                       _peak_windows(ax, _PEAK_SAMPLES_MAX // PEAK_RESAMPLING))
     if not peaks:
         return rm
     m = PEAK_RESAMPLING
-    idx = np.unique(np.concatenate([np.arange(a * m, b * m + 1) for _, _, ws in peaks.values() for a, b in ws]))
-    windowed = idx.size <= _PEAK_SAMPLES_MAX and not loop(c, g).num.has_delay
+    windowed = all(ws is not None for _, _, ws in peaks.values()) and not loop(c, g).num.has_delay
+    if windowed:   # the count checked before any sample is made (a flat signal is a candidate everywhere)
+        spans = _merged(sorted((a * m, b * m) for _, _, ws in peaks.values() for a, b in ws))   # fine-sample ranges
+        windowed = sum(b - a + 1 for a, b in spans) <= _PEAK_SAMPLES_MAX
     if windowed:
+        idx = np.concatenate([np.arange(a, b + 1) for a, b in spans])
         fine = reference_at(g, c, resp.input, idx * (dt / m), signals=tuple(peaks))
     else:   # one finer inversion from t = 0 for both signals
         t_end = max(e for _, e, _ in peaks.values())
@@ -209,18 +213,30 @@ def peak_resampled(g, c: FOPID, horizon_s: float, resp, rm):
     return rm
 
 
-def _peak_windows(ax: np.ndarray) -> list[tuple[int, int]]:
+def _peak_windows(ax: np.ndarray, max_samples: int | None = None) -> list[tuple[int, int]] | None:
     """Sample ranges ``(a, b)`` (merged, ascending) around every sample j with ``ax[j] + bump_j >= max(ax)``,
     ``bump_j`` the largest |second difference| at j - 1, j, j + 1: one sample either side of it. A smooth signal
     exceeds its samples between them by at most ``dt^2 max|x''| / 8 ~ |second difference| / 8``; the grid resolves
-    the loop's fastest mode (:func:`certify_step_s`), so the second differences measure x''."""
+    the loop's fastest mode (:func:`certify_step_s`), so the second differences measure x''. None when the ranges
+    hold more than ``max_samples`` samples (counted before they are listed)."""
     n = ax.size
     d2 = np.pad(np.abs(ax[:-2] - 2.0 * ax[1:-1] + ax[2:]), 2)   # at samples -1 .. n (0 where not defined)
     bump = np.maximum(np.maximum(d2[:-2], d2[1:-1]), d2[2:])
     cand = np.nonzero(ax + bump >= np.nanmax(ax))[0]
+    if cand.size == 0:
+        return []
+    first = np.concatenate([[True], np.diff(cand) > 2])   # j - 1 beyond the previous range's end j' + 1: a new one
+    last = np.append(first[1:], True)
+    a, b = np.maximum(cand[first] - 1, 0), np.minimum(cand[last] + 1, n - 1)
+    if max_samples is not None and int(np.sum(b - a + 1)) > max_samples:
+        return None
+    return list(zip(a.tolist(), b.tolist()))
+
+
+def _merged(ranges: list[tuple[int, int]]) -> list[tuple[int, int]]:
+    """Ascending inclusive integer ranges with the overlapping ones merged."""
     out: list[tuple[int, int]] = []
-    for j in cand.tolist():
-        a, b = max(j - 1, 0), min(j + 1, n - 1)
+    for a, b in ranges:
         if out and a <= out[-1][1]:
             out[-1] = (out[-1][0], max(out[-1][1], b))
         else:

@@ -55,6 +55,26 @@ def _declined_then(expected: float):
     return check
 
 
+def _flat_resampled():
+    """The certificate's peak re-sampling of a flat signal on a long grid: the K = 1 loop's u = 1 exactly, 2,000,001
+    samples at 10 us (the metrics' step limit). Every sample is a candidate for the peak, so its windows would be
+    the whole grid: 32 million fine samples, counted before any is made (then [0, just past the peak] as for dead
+    time). It allocated them first (three 256 MB arrays)."""
+    import numpy as np
+
+    from autotune.analysis.metrics import response_metrics
+    from autotune.analysis.timeresp import TimeResponse
+    from autotune.evaluation import peak_resampled
+    from autotune.models.controllers import FOPID
+    from autotune.models.fractional_tf import FractionalTF
+
+    g = FractionalTF.from_terms([(1.0, 0)], [(1.0, 1), (1.0, 0)])
+    t = np.arange(2_000_001) * 1e-5
+    one = np.ones(t.size)
+    resp = TimeResponse(t, one, 1.0 - np.exp(-t), one, np.exp(-t), "setpoint", "reference (Talbot, poles subtracted)")
+    return peak_resampled(g, FOPID(1.0, 1.0, 1.0), 20.0, resp, response_metrics(resp)).u_peak
+
+
 CASES = [
     value_case("certpeak-pi-peak-at-0plus", lambda: _peak(5.0), _close(5.0)),
     value_case("certpeak-pi-peak-at-horizon", lambda: _peak(0.5, 3.0), _close(1.0 - 0.5 * math.exp(-1.5))),
@@ -62,6 +82,8 @@ CASES = [
     # simple-pole residues are not its modes) and the dense reference gives 1
     value_case("certpeak-pi-k1-constant", lambda: (_peak(1.0), _dense_max(1.0)), _declined_then(1.0)),
     value_case("certpeak-tiny-horizon", lambda: _peak(5.0, 1e-6), _close(5.0)),
+    value_case("certpeak-flat-signal-resampling-bounded", _flat_resampled, lambda v: abs(v - 1.0) <= 1e-9,
+               memory_mb=400),
     raises_case("certpeak-t-final-nan", lambda: _peak(5.0, math.nan), ModelError,
                 "t_final_s must be a finite number > 0"),
     raises_case("certpeak-t-final-negative", lambda: _peak(5.0, -1.0), ModelError,
