@@ -14,7 +14,7 @@ from autotune.analysis.relay import RelaySettings, relay_test
 from autotune.analysis.stepping import _state_space
 from autotune.analysis.timeresp import reference_response
 from autotune.compare.suite import SuiteFileError, load_suite
-from autotune.errors import ModelError
+from autotune.errors import AnalysisError, ModelError
 from autotune.models import FOPID, FractionalTF
 
 from tests.bad_input_cases import Case, cli_case, problem_file, raises_case, value_case
@@ -46,6 +46,12 @@ def _suite_without_source() -> None:
     load_suite(d / "s.toml")
 
 
+def _reference_at(expr: str, times):
+    from autotune.analysis.timeresp import reference_at
+
+    return reference_at(FractionalTF.parse(expr), FOPID(2.0, 1.0, 0.8), "setpoint", times)
+
+
 CASES = [
     _cli_simulate("trust-cli-auto-incommensurate-orders-take-the-stepping", "0.8123457",
                   stdout=r"note: auto: the stepping, not the reference inversion \(orders .* need a polynomial of "
@@ -63,4 +69,15 @@ CASES = [
                 ModelError, r"needs a proper plant"),
     raises_case("trust-suite-without-source-says-what-it-is", _suite_without_source, SuiteFileError,
                 r"source: missing \(where the plants come from"),
+    # reference_at (session 15: the certificate's peak windows): the times it takes, and the loops
+    *[raises_case(f"trust-reference-at-{what}", lambda times=times: _reference_at("1/(s + 1)", times), AnalysisError,
+                  r"reference_at: the times must be an ascending array")
+      for what, times in (("descending", [0.2, 0.1]), ("nan", [0.1, float("nan")]), ("negative", [-0.1, 0.1]),
+                          ("one-time", [0.1]), ("matrix", [[0.1, 0.2]]))],
+    raises_case("trust-reference-at-dead-time", lambda: _reference_at("exp(-0.5 s)/(s + 1)", [0.1, 0.2]),
+                AnalysisError, r"reference_at: a loop with dead time"),
+    value_case("trust-reference-at-a-window-is-the-grid's", lambda: (
+        _reference_at("1/(s + 1)", np.arange(100, 117) * 1e-3),
+        reference_response(FractionalTF.parse("1/(s + 1)"), FOPID(2.0, 1.0, 0.8), "setpoint", 0.116, 1e-3)),
+        lambda got: np.max(np.abs(got[0].y - got[1].y[100:])) <= 1e-12),
 ]
