@@ -20,7 +20,8 @@ from autotune.analysis.derivative_action import u_unbounded_at_start
 from autotune.analysis.margins import Margins, margins
 from autotune.analysis.search_ise import search_ise
 from autotune.analysis.metrics import ise_parseval, metric_step_s, peak_abs, response_metrics, response_peak
-from autotune.analysis.sbl import Tester, boundary_curves, boundary_distance
+from autotune.analysis.sbl import Tester, boundary_curves
+from autotune.analysis.sbl_distance import boundary_distance
 from autotune.analysis.search_peak import search_peak_u
 from autotune.analysis.simulate import simulate
 from autotune.analysis.stability import closed_loop_stability
@@ -330,4 +331,17 @@ def stability_distance(problem: Problem, c: FOPID, stable: bool, curves_by_lam: 
     return d if stable else -d
 
 
-__all__ = ["Evaluation", "evaluate", "metric_value", "LOOP_METRICS", "peak_resampled", "stability_distance"]
+def stability_distance_gradient(problem: Problem, c: FOPID, curves_by_lam: dict) -> np.ndarray | None:
+    """``d/d(Kp, Ki, lam)`` of :func:`stability_distance` at a stable design without derivative action, on the curves
+    it cached in ``curves_by_lam`` (:func:`autotune.analysis.sbl_distance.boundary_distance_gradient`); None with
+    derivative action, curves not cached, or on the boundary itself."""
+    from autotune.analysis.sbl_distance import boundary_distance_gradient
+
+    if c.kd or (c.lam,) not in curves_by_lam:
+        return None
+    curves, plant = curves_by_lam[(c.lam,)]
+    return boundary_distance_gradient(curves, plant, c.lam, Tester(), c.kp, c.ki)
+
+
+__all__ = ["Evaluation", "evaluate", "metric_value", "LOOP_METRICS", "peak_resampled", "stability_distance",
+           "stability_distance_gradient"]

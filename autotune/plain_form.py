@@ -15,11 +15,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from autotune.errors import AnalysisError, ModelError
-from autotune.evaluation import evaluate, stability_distance
+from autotune.evaluation import evaluate, stability_distance, stability_distance_gradient
 from autotune.models.controllers import FOPID
 from autotune.problem import Problem
 from autotune.member_pool import MemberPool
 from autotune.robust import combine, evaluate_set, member_problems
+from autotune.search_gradient import metric_gradients
 from autotune.solvers import PlainProblem
 from autotune.tune_starts import design_starts
 
@@ -101,6 +102,7 @@ def compile_problem(problem: Problem, pool: MemberPool | None = None) -> PlainPr
     backoff = [BACKOFF * s for s in scales]
     n_g = 2 + len(scales)
     cache: dict[bytes, tuple[float, np.ndarray]] = {}
+    designs: dict[bytes, tuple] = {}   # (controller, Evaluation) of the cached points with a finite objective
     curves_by_lam: dict = {}
     stats = SearchStats()
     worst = [0.0]  # the largest finite |objective| seen
@@ -138,16 +140,52 @@ def compile_problem(problem: Problem, pool: MemberPool | None = None) -> PlainPr
                            None if problem.plant_set is None else np.array([m.objective for m in ev.members]))
                     if met and dist >= 0:
                         _keep_feasible(stats, f, np.asarray(u, dtype=float).copy())
+                    designs[key] = (c, ev)
                 else:
                     if ev.objective == -math.inf and met:
                         stats.unbounded.append(c)
                     out = (2.0 * worst[0] + 1.0, np.array([-dist] + g + [1.0]))
         if len(cache) > 256:
             cache.clear()
+            designs.clear()
         if len(out) == 2:  # no finite objective here: every member's is the penalty f
             out = out + (None,)
         cache[key] = out
         return out
+
+    def jac(u):
+        """``(df/du, dg/du)`` at the unit-box point ``u`` from the metrics' own gradients
+        (:mod:`autotune.search_gradient`; the distance to the stability boundary's from its nearest point,
+        :func:`stability_distance_gradient`), or None where those do not apply: the solver then differences f, g."""
+        u = np.asarray(u, dtype=float)
+        if problem.plant_set is not None or not np.all((u >= 0.0) & (u <= 1.0)):
+            return None
+        key = u.tobytes()
+        f, g, _ = evaluate_unit(u)
+        if key not in designs:   # unstable, an analysis error, a non-finite objective: no gradient form
+            return None
+        c, ev = designs[key]
+        span = hi - lo
+        h_u = 1e-5 * np.maximum(np.abs(u), 1e-3)    # finite_difference_gradient's steps, inward at the top
+        h_u = np.where(u + h_u > 1.0, -h_u, h_u)
+        steps = tuple(float(v) for v in h_u * span)
+        grads = metric_gradients(problem, ev, names, steps)
+        if grads is None:
+            return None
+        df = sum(w * grads[m] for m, w in problem.objective_parts() if w != 0) * span
+        dg = np.zeros((n_g, len(names)))
+        dd = stability_distance_gradient(problem, c, curves_by_lam)
+        if dd is not None:
+            dg[0] = -dd[[("kp", "ki", "lam").index(p) for p in names]]
+        else:   # forward differences (the same steps)
+            for i, (p, h) in enumerate(zip(names, steps)):
+                moved = d.replaced(c, **{p: getattr(c, p) + h})
+                dg[0, i] = (g[0] + stability_distance(problem, moved, True, curves_by_lam if p != "lam" else {})) / -h
+        dg[0] *= span
+        for j, (k, sc) in enumerate(zip(problem.constraints, scales)):
+            if abs(g[1 + j]) < 1e3:   # (a clipped value is constant nearby)
+                dg[1 + j] = (grads[k.metric] if k.op == "<=" else -grads[k.metric]) / sc * span
+        return np.asarray(df, dtype=float), dg
 
     def member_f(u):
         """Each member's objective at ``u`` (the plant's alone without a set; the penalty f where not finite)."""
@@ -203,6 +241,6 @@ def compile_problem(problem: Problem, pool: MemberPool | None = None) -> PlainPr
     }
     return PlainProblem(
         names=names, lb=np.zeros(len(lo)), ub=np.ones(len(lo)),
-        f=lambda u: evaluate_unit(u)[0], g=lambda u: evaluate_unit(u)[1],
+        f=lambda u: evaluate_unit(u)[0], g=lambda u: evaluate_unit(u)[1], jac=jac,
         n_constraints=n_g, x0=np.full(len(lo), 0.5), extras=extras,
     )

@@ -45,7 +45,7 @@ def layer_of(name: str) -> str:
         return head
     if len(parts) == 2 and head in ("problem", "plots", "cli", "errors", "tune"):
         return head
-    if len(parts) == 2 and head in ("evaluation", "robust", "member_pool"):  # a design against a problem (a set)
+    if len(parts) == 2 and head in ("evaluation", "search_gradient", "robust", "member_pool"):  # design vs problem
         return "problem"
     if len(parts) == 2 and head == "workers":  # how worker processes start: imports nothing from autotune
         return "errors"

@@ -94,4 +94,5 @@ def test_an_optimistic_modal_bound_is_caught(monkeypatch):
     assert search_peak_u(SEED_MOTOR, c, "setpoint", 20.0, 5e-3) == pytest.approx(whole, rel=1e-12)
     monkeypatch.setattr(mt, "MODAL_MARGIN", 1e-3)
     monkeypatch.setattr(search_peak, "FURTHER_BOUND_AFTER", float("inf"))   # the modes' bound alone (lam = 1: first)
+    search_peak.peak_window.cache_clear()   # (its values are cached by design: the patched bound is a new one)
     assert search_peak_u(SEED_MOTOR, c, "setpoint", 20.0, 5e-3) < whole * (1 - 1e-2)

@@ -136,4 +136,5 @@ def test_an_optimistic_tail_bound_is_caught(monkeypatch):
     assert search_peak_u(plant, c, "load", 20.0, DT_S) == pytest.approx(whole, rel=1e-12)
     monkeypatch.setattr(search_peak, "TAIL_MARGIN", search_peak.TAIL_MARGIN / 1e6)
     monkeypatch.setattr(search_peak, "MIN_WINDOW_STEPS", 340)
+    search_peak.peak_window.cache_clear()   # (its values are cached by design: the patched bound is a new one)
     assert search_peak_u(plant, c, "load", 20.0, DT_S) < whole * (1 - 1e-3)

@@ -205,34 +205,44 @@ def _picked_slope(g, xs: np.ndarray, vals: np.ndarray, x_edge: float, side: floa
                         f"near w = {math.exp(x_edge):.3g} rad/s (over/underflow), so its tail cannot be bounded")
 
 
-def _split_panels(g, x_lo: float, x_hi: float, rel_tol: float, rounds: int = 10, per_decade: float = 4,
+def _split_panels(g, x_lo: float, x_hi: float, rel_tol: float, rounds: int = 50, per_decade: float = 4,
                   rule=None) -> float:
     """The integral of g over [x_lo, x_hi]: Gauss-Legendre panels (12 points unless ``rule``; ``per_decade`` to
     start), each split while its halves disagree with it by more than ``rel_tol`` of the running total (at
-    most ``rounds`` times)."""
+    most ``rounds`` times, :func:`refine_panels`' budget of panels)."""
     edges = np.linspace(x_lo, x_hi, max(int(per_decade * (x_hi - x_lo) / math.log(10)), 8) + 1)
     a, b = edges[:-1], edges[1:]
     return refine_panels(g, a, b, _gl_panels(g, a, b, rule), rel_tol, rule, rounds)
 
 
-def refine_panels(g, a: np.ndarray, b: np.ndarray, whole: np.ndarray, rel_tol: float, rule=None, rounds: int = 10,
+#: the panels :func:`refine_panels` evaluates at most (its splits stop there): a resonance of damping 1e-3 needs
+#: ~2 panels a round for ~12 rounds; ten rounds at most (the limit until 2026-12-25) left 1e-5 of the ISE out on
+#: -31.6 (s^2 + 1) / (s (s + 1)) under 5 + 6/s (closed-loop poles -0.00025 +- 1.0029j), found by the ISE property
+REFINE_MAX_PANELS = 4000
+
+
+def refine_panels(g, a: np.ndarray, b: np.ndarray, whole: np.ndarray, rel_tol: float, rule=None, rounds: int = 50,
                   scale: float = 0.0) -> float:
     """The integral of g over the panels [a_i, b_i] whose Gauss-Legendre values are ``whole``: each split while
     its halves disagree with it by more than ``rel_tol`` of ``scale`` plus the running total (at most ``rounds``
-    times; a NaN panel is split to the last round, then counted)."""
-    total = 0.0
+    times and REFINE_MAX_PANELS panels in all; a NaN panel is split to the last round, then counted)."""
+    total, last, used = 0.0, None, 0
     for _ in range(rounds):  # split the panels whose halves disagree with the whole
+        if last is not None and used + 2 * a.size > REFINE_MAX_PANELS:
+            break
         mid = 0.5 * (a + b)
         left, right = _gl_panels(g, a, mid, rule), _gl_panels(g, mid, b, rule)
+        used += 2 * a.size
         halves = left + right
         tol = rel_tol * max(scale + abs(total) + float(np.sum(np.abs(halves))), 1e-300)
         bad = ~(np.abs(halves - whole) <= tol)
         total += float(np.sum(halves[~bad]))
         if not bad.any():
             return total
+        last = halves[bad]
         a, b = np.concatenate([a[bad], mid[bad]]), np.concatenate([mid[bad], b[bad]])
         whole = np.concatenate([left[bad], right[bad]])
-    return total + float(np.sum(halves[bad]))
+    return total + float(np.sum(last))
 
 
 def _gl_panels(g, a: np.ndarray, b: np.ndarray, rule=None) -> np.ndarray:
@@ -461,10 +471,11 @@ def search_peak_abs(plant: FractionalTF, controller: FOPID, resp: TimeResponse) 
 
 
 def _refined_peak(plant: FractionalTF, controller: FOPID, which: str, t: np.ndarray, u: np.ndarray,
-                  fine_runs: dict | None = None) -> float:
+                  fine_runs: dict | None = None, part: str = "all") -> float:
     """:func:`search_peak_abs` of the stepping samples ``u`` on the uniform grid ``t``. ``fine_runs``: the fine runs
     already made for this loop and step, by window length (the windows of one search share them: a run depends
-    on its own grid only)."""
+    on its own grid only). ``part``: ``"coarse"``, the third part alone (the coarse samples' peak past the fine
+    window, 0 where there are none; no fine run), or ``"early"``, the first two alone."""
     from autotune.analysis.stepping import stepping_linear
 
     n = len(u) - 1
@@ -474,6 +485,8 @@ def _refined_peak(plant: FractionalTF, controller: FOPID, which: str, t: np.ndar
     tau = plant.split_delay()[2] or None
     i_top = int(np.argmax(np.abs(u)))
     w = min(max(PEAK_WINDOW_STEPS, i_top + 2 if i_top <= PEAK_WINDOW_STEPS else 0), n)
+    if part == "coarse":
+        return float(peak_abs(u[w:], h, tau, first=w)) if n > w else 0.0
     m = PEAK_REFINE
     tf = np.arange(w * m + 1) * (h / m)   # finer than resp's grid, which resolves the loop's fastest mode
     run = None if fine_runs is None else fine_runs.get(w)
@@ -494,6 +507,8 @@ def _refined_peak(plant: FractionalTF, controller: FOPID, which: str, t: np.ndar
     if controller.kd:   # the PI bound lacks the derivative's part at t = 0 (Kd e(0+)/tf for a filtered integer one)
         first = max(first + abs(float(uf[0]) - controller.kp * float(ef[0])), abs(float(uf[0])))
     window = peak_abs(uf[1:], h / m, tau, first=1) + allowance
+    if part == "early":
+        return float(max(first, window))
     rest = peak_abs(u[w:], h, tau, first=w) if n > w else 0.0
     return float(max(first, window, rest))
 

@@ -23,11 +23,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from autotune.analysis.brent import brent_root
-from autotune.analysis.few_terms import unit_terms, value_and_log_slope
 from autotune.analysis.frequency import analysis_band, decades
 from autotune.analysis.local_taylor import integer_coefs
 from autotune.analysis.raster_cells import deepest_pixels, distance_to_barrier, label_cells
+from autotune.analysis.sbl_distance import boundary_distance
 from autotune.analysis.sbl_raster import framed_polyline, raster_steps, rasterize
 from autotune.analysis.stability import closed_loop_stability
 from autotune.analysis.threads import blas_single_threaded
@@ -369,89 +368,6 @@ def _point_test(plant, lam, spec, kp, ki) -> tuple[bool, int]:
         if np.any((pm >= 0) & (pm < spec.pm_deg_min)):
             return False, v.rhp_poles
     return True, v.rhp_poles
-
-
-def boundary_distance(curves, plant, lam, tester, kp: float, ki: float) -> float:
-    """Distance from (kp, ki) to the nearest of ``curves``, refined in w on complex-root curves.
-
-    A complex-root curve is located on its polyline (the nearest chord), then the distance is minimised on
-    the exact curve between the samples two before and three after that chord: where the slope of the squared
-    distance in ``log w`` changes sign from - to + between two samples, its root (Brent's method, to 1e-15 in
-    log w, on the exact derivative of the curve) is a local minimum; the answer is the smallest of those and
-    of every sample's distance (chords cut corners)."""
-    best = math.inf
-    lam = float(lam)
-    for c in curves:
-        if c.kind == "real-root":
-            best = min(best, abs(ki - float(c.ki[0])))
-        elif c.kind == "infinite-root":
-            best = min(best, abs(kp - c.kp[0]))
-        elif c.kp.size >= 2:
-            pts = np.stack([c.kp, c.ki], axis=1)
-            a, b = pts[:-1], pts[1:]
-            with np.errstate(invalid="ignore", over="ignore"):   # samples at infinity: no nearest point there
-                ab = b - a
-                t = np.clip(np.einsum("ij,ij->i", np.array([kp, ki]) - a, ab)
-                            / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300), 0, 1)
-                proj = a + t[:, None] * ab
-                dist = np.hypot(proj[:, 0] - kp, proj[:, 1] - ki)
-                vertex = float(np.min(np.hypot(c.kp - kp, c.ki - ki), initial=math.inf, where=np.isfinite(c.kp)
-                                      & np.isfinite(c.ki)))
-            if not np.isfinite(dist).any():
-                best = min(best, vertex)
-                continue
-            i = int(np.argmin(np.where(np.isfinite(dist), dist, np.inf)))
-            best = min(best, vertex, _exact_local_minimum(plant, lam, tester, c, i, kp, ki))
-    return best
-
-
-def _exact_local_minimum(plant, lam: float, tester: Tester, c: BoundaryCurve, i: int, kp: float, ki: float) -> float:
-    """The smallest local minimum of the distance to the exact complex-root curve between samples
-    ``i - 2`` and ``i + 3`` (inf if none is bracketed there)."""
-    point = _curve_point_fn(plant, lam, tester)
-    xs = np.log(c.w_rad_s[max(i - 2, 0):min(i + 3, len(c.w_rad_s) - 1) + 1])
-
-    def slope(x):  # d/dx of half the squared distance
-        kpx, kix, dkp, dki = point(x)
-        return (kpx - kp) * dkp + (kix - ki) * dki
-
-    best = math.inf
-    try:
-        gs = [slope(float(x)) for x in xs]
-    except (OverflowError, ZeroDivisionError, ValueError):
-        return best
-    for x0, x1, g0, g1 in zip(xs[:-1], xs[1:], gs[:-1], gs[1:]):
-        if not (g0 < 0 <= g1 or g0 <= 0 < g1):
-            continue
-        try:
-            x = brent_root(slope, float(x0), float(x1), xtol=1e-15, maxiter=200)
-            kpx, kix, _, _ = point(x)
-        except (OverflowError, ZeroDivisionError, ValueError, RuntimeError):
-            continue  # a sample gap (non-finite response) or no convergence: the samples' distances stand
-        best = min(best, math.hypot(kpx - kp, kix - ki))
-    return best
-
-
-def _curve_point_fn(plant: FractionalTF, lam: float, tester: Tester):
-    """``x -> (Kp, Ki, dKp/dx, dKi/dx)`` on the exact complex-root curve at ``w = e^x`` (scalar, plain Python).
-
-    ``M = -1/(A G) = -D/(A N)``, ``w dM/dw = -(w D' N - D w N')/(A N^2)``; ``Kp = Re M + Im M cot(lam pi/2)``,
-    ``Ki = -Im M w^lam / sin(lam pi/2)``."""
-    num, den = unit_terms(plant.num), unit_terms(plant.den)
-    f = tester.factor
-    s = math.sin(lam * math.pi / 2)
-    ct = math.cos(lam * math.pi / 2) / s
-
-    def point(x):
-        n, dn = value_and_log_slope(num, x)
-        d, dd = value_and_log_slope(den, x)
-        m = -d / (f * n)
-        dm = -(dd * n - d * dn) / (f * n * n)
-        wl = math.exp(lam * x)
-        return (m.real + m.imag * ct, -m.imag * wl / s,
-                dm.real + dm.imag * ct, -(dm.imag + lam * m.imag) * wl / s)
-
-    return point
 
 
 def _to_frame(p: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

@@ -37,8 +37,49 @@ _G_RANGE = (1e-150, 1e150)
 
 def search_ise(plant: FractionalTF, controller: FOPID, which: str = "setpoint") -> float:
     """ISE over 0..inf of the error of a unit step ``which`` (setpoint, load, output): see the module."""
-    if controller.kd != 0.0 or plant.den.has_delay or which not in ("setpoint", "load", "output"):
+    band = ise_band(plant, controller, which)
+    if band is None:
         return ise_parseval(plant, controller, which, fast=True)
+    i0, i1, k_lo, k_hi = band
+    if k_lo <= 1e-9 or k_hi >= -1e-9:
+        return math.inf
+    spectrum, g = _integrand(plant, controller, which)
+    w, gg = (v[:, i0:i1] for v in _plant_nodes(plant))
+    x_a = (_DECADES[0] + i0) * _LN10
+    body = decades_integral(g, spectrum(w, gg), x_a, _GL12, SEARCH_ISE_REL_TOL)
+    if not math.isfinite(body):
+        return ise_parseval(plant, controller, which, fast=True)
+    w_e, gg_e, _ = plant_edges(plant)   # g at the decade edges x_a, x_b
+    g_a, g_b = spectrum(w_e[[i0, i1]], gg_e[[i0, i1]])
+    return (body + float(g_a / k_lo - g_b / k_hi)) / math.pi
+
+
+@functools.lru_cache(maxsize=8)   # the search's ISE and its gradient ask alike, one after the other (by content)
+def ise_band(plant: FractionalTF, controller: FOPID, which: str) -> tuple[int, int, float, float] | None:
+    """``(i0, i1, k_lo, k_hi)``: the decades ``i0 .. i1 - 1`` of _DECADES integrated on the cached grid and the
+    power-law slopes of the tails beyond them (a finite ISE needs ``k_lo > 0 > k_hi``); None where the cached-grid
+    form does not apply (derivative action, dead time in G's denominator, a band beyond the grid, a plant response
+    outside _G_RANGE there)."""
+    if controller.kd != 0.0 or plant.den.has_delay or which not in ("setpoint", "load", "output"):
+        return None
+    lo, hi = loop_band(plant, controller)
+    if not (1e-250 < lo and hi < 1e250):
+        return None
+    (x_lo, k_lo), (x_hi, k_hi) = tail_slopes(_integrand(plant, controller, which)[1], math.log(lo), math.log(hi),
+                                             which)
+    if not (k_lo > 1e-9 and k_hi < -1e-9):
+        return 0, 0, k_lo, k_hi   # an infinite ISE: no decades to integrate
+    i0, i1 = math.floor(x_lo / _LN10) - _DECADES[0], math.ceil(x_hi / _LN10) - _DECADES[0]
+    if not 0 <= i0 < i1 <= _DECADES.size:
+        return None
+    mag = np.abs(_plant_nodes(plant)[1][:, i0:i1])
+    if not (np.all(np.isfinite(mag)) and mag.min() >= _G_RANGE[0] and mag.max() <= _G_RANGE[1]):
+        return None
+    return i0, i1, k_lo, k_hi
+
+
+def _integrand(plant: FractionalTF, controller: FOPID, which: str):
+    """``(spectrum(w, G(jw)), g(x))``: ``|N/(1 + C G)|^2 / w`` from the plant's response, and at ``w = e^x``."""
     kp, ki, lam = controller.kp, controller.ki, controller.lam
     rot = ki * complex(math.cos(lam * math.pi / 2), -math.sin(lam * math.pi / 2))
     load = which == "load"
@@ -55,26 +96,7 @@ def search_ise(plant: FractionalTF, controller: FOPID, which: str = "setpoint") 
             gg = plant.num.at_jw(w) / plant.den.at_jw(w)
         return spectrum(w, gg)
 
-    lo, hi = loop_band(plant, controller)
-    if not (1e-250 < lo and hi < 1e250):
-        return ise_parseval(plant, controller, which, fast=True)
-    (x_lo, k_lo), (x_hi, k_hi) = tail_slopes(g, math.log(lo), math.log(hi), which)
-    if k_lo <= 1e-9 or k_hi >= -1e-9:
-        return math.inf
-    i0, i1 = math.floor(x_lo / _LN10) - _DECADES[0], math.ceil(x_hi / _LN10) - _DECADES[0]
-    if not 0 <= i0 < i1 <= _DECADES.size:
-        return ise_parseval(plant, controller, which, fast=True)
-    w, gg = (v[:, i0:i1] for v in _plant_nodes(plant))
-    mag = np.abs(gg)
-    if not (np.all(np.isfinite(mag)) and mag.min() >= _G_RANGE[0] and mag.max() <= _G_RANGE[1]):
-        return ise_parseval(plant, controller, which, fast=True)
-    x_a = (_DECADES[0] + i0) * _LN10
-    body = decades_integral(g, spectrum(w, gg), x_a, _GL12, SEARCH_ISE_REL_TOL)
-    if not math.isfinite(body):
-        return ise_parseval(plant, controller, which, fast=True)
-    w_e, gg_e, _ = plant_edges(plant)   # g at the decade edges x_a, x_b
-    g_a, g_b = spectrum(w_e[[i0, i1]], gg_e[[i0, i1]])
-    return (body + float(g_a / k_lo - g_b / k_hi)) / math.pi
+    return spectrum, g
 
 
 @functools.lru_cache(maxsize=32)   # by content: FractionalTF is hashable by value
@@ -91,4 +113,4 @@ def _plant_nodes(plant: FractionalTF):
     return w, gg.reshape(w.shape)
 
 
-__all__ = ["search_ise", "SEARCH_ISE_REL_TOL"]
+__all__ = ["search_ise", "ise_band", "SEARCH_ISE_REL_TOL"]

@@ -33,8 +33,18 @@ MIN_WINDOW_STEPS = 16
 
 
 def search_peak_u(plant: FractionalTF, controller: FOPID, which: str, horizon_s: float, dt_s: float) -> float:
-    """The search's ``sup |u|`` over ``(0, horizon_s]`` (the value of :func:`search_peak_abs` on the stepping
-    response of step :func:`metric_step_s`), simulating only a window ``[0, T]`` proved to hold the peak.
+    """:func:`peak_window`'s peak."""
+    return peak_window(plant, controller, which, horizon_s, dt_s)[0]
+
+
+@functools.lru_cache(maxsize=8)   # the search's value and its gradient ask alike, one after the other (by content)
+def peak_window(plant: FractionalTF, controller: FOPID, which: str, horizon_s: float,
+                dt_s: float) -> tuple[float, int, float, int, bool]:
+    """``(peak, n, h, i, late)``: the search's ``sup |u|`` over ``(0, horizon_s]`` (the value of
+    :func:`search_peak_abs` on the stepping response of step ``h`` = :func:`metric_step_s`), simulating only a window
+    ``[0, T = n h]`` proved to hold the peak (``n h`` the horizon where none is); ``i`` the step of the largest sample
+    of |u| there, ``late`` whether the peak is the coarse samples' past the fine window, above the fine window's by
+    more than 1e-6.
 
     Past ``T`` the tail bound of :func:`tail_decay` holds: ``|u(t) - u_inf| <= M / sqrt(t)`` (and, for an
     integer-order PI loop, the exponential bound of its modes, :mod:`autotune.analysis.modal_tail`). The window grows
@@ -67,13 +77,43 @@ def search_peak_u(plant: FractionalTF, controller: FOPID, which: str, horizon_s:
             break   # the whole run says what happens (an unstable loop: cut, with a note)
         peak = _refined_peak(plant, controller, which, t, u, fine_runs)
         if tail.at(n * h) <= peak:
-            return peak
+            late = _refined_peak(plant, controller, which, t, u, part="coarse") > (1.0 + 1e-6) * _refined_peak(
+                plant, controller, which, t, u, fine_runs, part="early")   # (the fine run is in fine_runs)
+            return peak, n, h, int(np.argmax(np.abs(u))), late
         if int(np.argmax(np.abs(u))) == n:   # |u| still rising at the window's end: its peak is later
             n = 4 * n
         else:
             n = max(_window_steps(peak, tail, h, n_all) or 4 * n, 2 * n)   # None: u not yet past u_inf
     resp = simulate(plant, controller, which, horizon_s, h, "stepping", stable=True)   # the caller has checked
-    return search_peak_abs(plant, controller, resp)
+    return search_peak_abs(plant, controller, resp), n_all, h, int(np.argmax(np.abs(resp.u))), False
+
+
+def peak_gradient(plant: FractionalTF, controller: FOPID, which: str, horizon_s: float, dt_s: float,
+                  moved: list[tuple[FOPID, float]]) -> np.ndarray | None:
+    """Forward differences ``(peak(c_i) - peak(c)) / h_i`` of :func:`search_peak_u` for the designs ``c_i`` moved by
+    ``h_i`` from ``controller`` (one parameter each): :func:`search_peak_abs`'s refined peak of each moved run, on
+    the base design's grid (its step h) up to a few steps past the base's largest sample, where the peak moves by
+    ~h_i (the derivative of the peak the value has: where a later local peak is as high within ~h_i, the value has
+    a kink and this is its one-sided slope on the first). No new tail bound: that serves the value's proof, not its
+    derivative. None when a moved run is not finite."""
+    from autotune.analysis.metrics import PEAK_WINDOW_STEPS
+    from autotune.analysis.stepping import stepping_linear
+
+    base, n, h, i_top, late = peak_window(plant, controller, which, horizon_s, dt_s)
+    n_all = int(round(horizon_s / h))
+    m = min(max(i_top, PEAK_WINDOW_STEPS) + 3, n)
+    t = np.arange(m + 1) * h
+    out = np.empty(len(moved))
+    for i, (c, step) in enumerate(moved):
+        with np.errstate(over="ignore", invalid="ignore"):
+            _, u, _, _ = stepping_linear(plant, c, which, t, kernel_samples=n_all)
+        if not np.all(np.isfinite(u)):
+            return None
+        if late:   # the peak is the coarse samples' there too (a move of ~h_i cannot lift the fine window's 1e-6)
+            out[i] = (_refined_peak(plant, c, which, t, u, part="coarse") - base) / step
+        else:
+            out[i] = (_refined_peak(plant, c, which, t, u) - base) / step
+    return out if np.all(np.isfinite(out)) else None
 
 
 #: a further tail bound is computed once the ones at hand would need a window longer than this fraction of the
@@ -309,5 +349,5 @@ def _final_u(plant: FractionalTF, controller: FOPID, which: str) -> float | None
     return sign * kp / (1.0 + kp * g0) if 1.0 + kp * g0 != 0 else None
 
 
-__all__ = ["search_peak_u", "tail_decay", "loop_band", "decades_integral", "plant_edges", "TAIL_MARGIN",
-           "MIN_WINDOW_STEPS"]
+__all__ = ["search_peak_u", "peak_window", "peak_gradient", "tail_decay", "loop_band", "decades_integral",
+           "plant_edges", "TAIL_MARGIN", "MIN_WINDOW_STEPS"]

@@ -45,6 +45,9 @@ class PlainProblem:
     n_constraints: int
     x0: np.ndarray
     extras: dict = field(default_factory=dict)  # structured data some solvers use (frequency grids...)
+    #: ``jac(x) -> (df/dx, dg/dx)`` (shapes (n,), (n_constraints, n)) where the problem states its gradient, or
+    #: None there (and as the field's value: no gradient form at all): gradient-based solvers then difference f, g
+    jac: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray] | None] | None = None
 
     @property
     def n(self) -> int:
@@ -87,6 +90,8 @@ class Counted:
     def __init__(self, problem: PlainProblem, options: Options):
         self.p, self.o = problem, options
         self.nfev = 0
+        self.njev = 0   # gradients the problem stated (not differenced)
+        self._last_gradient: tuple | None = None
         self.t0 = time.perf_counter()
         self._cache: dict[bytes, tuple[float, np.ndarray]] = {}
         self.best: tuple[float, np.ndarray] | None = None
@@ -118,6 +123,27 @@ class Counted:
 
     def f(self, x) -> float:
         return self._eval(x)[0]
+
+    def gradient(self, x) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        """``(f, g, df/dx, dg/dx)`` at x: the problem's own gradient where it states one (``PlainProblem.jac``,
+        counted in ``njev``), else forward differences of f and g (each moved point an evaluation)."""
+        x = np.clip(np.asarray(x, dtype=float), self.p.lb, self.p.ub)
+        if self._last_gradient is not None and self._last_gradient[0] == x.tobytes():
+            # (SLSQP asks for f's and g's at the same point, one after the other); copies: a solver may keep or
+            # change the arrays it is given
+            f, g, df, dg = self._last_gradient[1]
+            return f, g.copy(), df.copy(), dg.copy()
+        f, g = self._eval(x)
+        stated = self.p.jac(x) if self.p.jac is not None else None
+        if stated is not None and np.all(np.isfinite(stated[0])) and np.all(np.isfinite(stated[1])):
+            self.njev += 1
+            out = (f, g, np.asarray(stated[0], dtype=float), np.asarray(stated[1], dtype=float).reshape(g.size, x.size))
+        else:
+            _, df = finite_difference_gradient(self.f, x, self.p.lb, self.p.ub)
+            _, dg = finite_difference_gradient(self.g, x, self.p.lb, self.p.ub)
+            out = (f, g, df[0], dg)
+        self._last_gradient = (x.tobytes(), out)
+        return out[0], out[1].copy(), out[2].copy(), out[3].copy()
 
     def g(self, x) -> np.ndarray:
         return self._eval(x)[1]

@@ -1,4 +1,4 @@
-"""nlopt adapters: LN_COBYLA, LD_SLSQP (finite-difference gradients), GN_ISRES, GN_ORIG_DIRECT.
+"""nlopt adapters: LN_COBYLA, LD_SLSQP (the problem's gradient, else finite differences), GN_ISRES, GN_ORIG_DIRECT.
 
 Budgets (MAXEVAL, MAXTIME) are reported as such, never as success. Global algorithms that
 cannot take inequality constraints natively (DIRECT) see them through nlopt's AUGLAG.
@@ -8,8 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from autotune.solvers.base import (Counted, Options, PlainProblem, Solver, SolverResult, Status,
-                                   finite_difference_gradient)
+from autotune.solvers.base import Counted, Options, PlainProblem, Solver, SolverResult, Status
 
 ALGORITHMS = ("LN_COBYLA", "LD_SLSQP", "GN_ISRES", "GN_ORIG_DIRECT")
 
@@ -38,18 +37,18 @@ class NloptSolver(Solver):
         def f(x, grad):
             if c.out_of_budget():   # the whole run's budget, whatever nlopt counts (AUGLAG's inner runs, g's points)
                 raise nlopt.ForcedStop()
-            if grad.size:
-                f0, jac = finite_difference_gradient(c.f, x, problem.lb, problem.ub)
-                grad[:] = jac[0]
-                return float(f0[0])
+            if grad.size:   # the problem's own gradient, else forward differences
+                f0, _, df, _ = c.gradient(x)
+                grad[:] = df
+                return float(f0)
             return c.f(x)
 
         def g(result, x, grad):
             if c.out_of_budget():
                 raise nlopt.ForcedStop()
             if grad.size:
-                g0, jac = finite_difference_gradient(c.g, x, problem.lb, problem.ub)
-                grad[:, :] = jac
+                _, g0, _, dg = c.gradient(x)
+                grad[:, :] = dg
                 result[:] = g0
             else:
                 result[:] = c.g(x)

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from autotune.solvers.base import (Counted, Options, PlainProblem, Solver, SolverResult, Status,
-                                   finite_difference_gradient)
+from autotune.solvers.base import Counted, Options, PlainProblem, Solver, SolverResult, Status
 
 
 class _Budget(Exception):
@@ -37,13 +36,17 @@ class ScipySolver(Solver):
                 raise _Budget()
             return -c.g(x)  # scipy: fun(x) >= 0
 
-        # forward differences with a 1e-5 step: the exact metrics have kinks at the 1e-6 level
-        # (a peak moving between samples), which scipy's default 1e-8 steps turn into noise
+        # the problem's own gradient, else forward differences with a 1e-5 step: the exact metrics have kinks at the
+        # 1e-6 level (a peak moving between samples), which scipy's default 1e-8 steps turn into noise
         def f_jac(x):
-            return finite_difference_gradient(f, np.asarray(x, float), problem.lb, problem.ub)[1][0]
+            if c.out_of_budget():
+                raise _Budget()
+            return c.gradient(x)[2]
 
         def g_jac(x):
-            return finite_difference_gradient(g, np.asarray(x, float), problem.lb, problem.ub)[1]
+            if c.out_of_budget():
+                raise _Budget()
+            return -c.gradient(x)[3]
 
         bounds = optimize.Bounds(problem.lb, problem.ub)
         status, msg, native, x, fun = Status.FAILURE, "", "", np.asarray(x0, float), np.nan
