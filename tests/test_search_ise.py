@@ -22,7 +22,7 @@ from autotune.analysis.metrics import ise_parseval
 from autotune.analysis.stability import closed_loop_stability
 from autotune.errors import AutotuneError
 from autotune.io.problem_file import load_problem
-from autotune.models.controllers import FOPID
+from autotune.models.controllers import FOPID, loop
 from autotune.models.fractional_tf import FractionalTF
 from tests.strategies import LoopCase, loop_cases
 
@@ -88,3 +88,17 @@ def test_outside_the_grid_it_takes_the_quasi_polynomial_path():
     d = FOPID(1.0, 1.0, 1.0, kd=0.1)
     g1 = FractionalTF.from_terms([(1.0, 0)], [(1.0, 2), (1.0, 1), (1.0, 0)])
     assert si.search_ise(g1, d, "setpoint") == ise_parseval(g1, d, "setpoint", fast=True)
+
+
+@pytest.mark.parametrize("gain", [10.0, 31.622776601683793, 100.0, 300.0])
+def test_a_closed_loop_resonance_near_the_axis_is_integrated(gain):
+    """-K (s^2 + 1) / (s (s + 1)) under 5 + 6/s: the plant's zeros at +-j leave closed-loop poles just left of them
+    (-0.00025 +- 1.0029j at K = 31.6, the ISE property's case), a resonance narrower than ten halvings of a decade.
+    Split at most ten times, the search's ISE was off by 1e-5 (K = 31.6) to 38 % (K = 300), the certificate's fast
+    quadrature by up to 3.5 %; under the panel budget both equal the certificate's to 1e-9."""
+    g = FractionalTF.parse(f"-{gain} (s^2 + 1)/(s^2 + s)")
+    c = FOPID(5.0, 6.0, 1.0)
+    assert closed_loop_stability(loop(c, g)).stable
+    ref = ise_parseval(g, c, "setpoint")
+    assert si.search_ise(g, c, "setpoint") == pytest.approx(ref, rel=1e-9)
+    assert ise_parseval(g, c, "setpoint", fast=True) == pytest.approx(ref, rel=1e-9)
