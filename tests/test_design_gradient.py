@@ -106,7 +106,7 @@ def test_a_far_phase_crossovers_gain_margin_slope_against_60_digits():
     slope of GM in (Kp, Ki, lam) from 60-digit arithmetic (mpmath: the crossing by findroot, central differences at
     1e-12) is (48.98, -99.05, 33813.8) dB; from the complex quotient L'/L the phase slope was all rounding and the
     gradient (-5.0, 6.7, -2295) dB."""
-    mp = pytest.importorskip("mpmath")
+    import mpmath as mp   # (a test dependency)
     mp.mp.dps = 60
     g = table1_plant()
     num = [(mp.mpf(t.coef), mp.mpf(t.order)) for t in g.num.terms]
