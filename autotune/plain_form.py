@@ -161,7 +161,7 @@ def compile_problem(problem: Problem, pool: MemberPool | None = None) -> PlainPr
         if problem.plant_set is not None or not np.all((u >= 0.0) & (u <= 1.0)):
             return None
         key = u.tobytes()
-        f, g, _ = evaluate_unit(u)
+        _, g, _ = evaluate_unit(u)
         if key not in designs:   # unstable, an analysis error, a non-finite objective: no gradient form
             return None
         c, ev = designs[key]

@@ -90,7 +90,6 @@ class Counted:
     def __init__(self, problem: PlainProblem, options: Options):
         self.p, self.o = problem, options
         self.nfev = 0
-        self.njev = 0   # gradients the problem stated (not differenced)
         self._last_gradient: tuple | None = None
         self.t0 = time.perf_counter()
         self._cache: dict[bytes, tuple[float, np.ndarray]] = {}
@@ -125,8 +124,8 @@ class Counted:
         return self._eval(x)[0]
 
     def gradient(self, x) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
-        """``(f, g, df/dx, dg/dx)`` at x: the problem's own gradient where it states one (``PlainProblem.jac``,
-        counted in ``njev``), else forward differences of f and g (each moved point an evaluation)."""
+        """``(f, g, df/dx, dg/dx)`` at x: the problem's own gradient where it states one (``PlainProblem.jac``), else
+        forward differences of f and g (each moved point an evaluation)."""
         x = np.clip(np.asarray(x, dtype=float), self.p.lb, self.p.ub)
         if self._last_gradient is not None and self._last_gradient[0] == x.tobytes():
             # (SLSQP asks for f's and g's at the same point, one after the other); copies: a solver may keep or
@@ -136,7 +135,6 @@ class Counted:
         f, g = self._eval(x)
         stated = self.p.jac(x) if self.p.jac is not None else None
         if stated is not None and np.all(np.isfinite(stated[0])) and np.all(np.isfinite(stated[1])):
-            self.njev += 1
             out = (f, g, np.asarray(stated[0], dtype=float), np.asarray(stated[1], dtype=float).reshape(g.size, x.size))
         else:
             _, df = finite_difference_gradient(self.f, x, self.p.lb, self.p.ub)
