@@ -33,6 +33,8 @@ from autotune.models.fractional_tf import FractionalTF
 
 PARAMS = ("kp", "ki", "lam")
 _DB = 20.0 / math.log(10.0)
+
+
 def controller_partials(c: FOPID, params: tuple[str, ...], w: np.ndarray) -> np.ndarray:
     """``dC/dp (jw)`` for each p of ``params``: shape ``(len(params),) + w.shape``."""
     with np.errstate(all="ignore"):
@@ -81,7 +83,8 @@ def ise_gradient(plant: FractionalTF, c: FOPID, which: str, params: tuple[str, .
     """The gradient of :func:`autotune.analysis.search_ise.search_ise` (see the module), or None where that value
     does not come from the cached-grid form (derivative action, dead time in G's denominator, a band beyond the
     grid, an infinite ISE). The body: each decade from its 12-point halves, split further where they disagree with
-    the whole decade by more than ISE_GRADIENT_REL_TOL (at most ten rounds: bounded work); the tails
+    the whole decade by more than ISE_GRADIENT_REL_TOL (under the value's panel budget,
+    :data:`autotune.analysis.metrics.REFINE_MAX_PANELS`); the tails
     ``g_e / k`` beyond the band with the slope's own derivative (``dk = d/dx (dg / g)``, constant on a power law)."""
     from autotune.analysis.search_ise import _GL12, _plant_nodes, ise_band
     from autotune.analysis.search_peak import _DECADES, _LN10, plant_edges
@@ -133,15 +136,19 @@ def ise_gradient(plant: FractionalTF, c: FOPID, which: str, params: tuple[str, .
     return out if np.all(np.isfinite(out)) else None
 
 
-def _refined(g, a: np.ndarray, b: np.ndarray, whole: np.ndarray, scale: np.ndarray, rounds: int = 10) -> np.ndarray:
+def _refined(g, a: np.ndarray, b: np.ndarray, whole: np.ndarray, scale: np.ndarray, rounds: int = 50) -> np.ndarray:
     """The integrals (one per row of g's values) over the panels [a_i, b_i] whose 12-point values are ``whole``
     (shape (rows, panels)): each panel split while its halves disagree with it by more than ISE_GRADIENT_REL_TOL of
-    ``scale`` in any row, at most ``rounds`` times (then its halves are counted)."""
+    ``scale`` in any row, at most ``rounds`` times and REFINE_MAX_PANELS panels (then its halves are counted)."""
+    from autotune.analysis.metrics import REFINE_MAX_PANELS
     from autotune.analysis.search_ise import _GL12
 
     gx, gw = _GL12
-    total = np.zeros(whole.shape[0])
+    total, last, used = np.zeros(whole.shape[0]), None, 0
     for _ in range(rounds):
+        if last is not None and used + 2 * a.size > REFINE_MAX_PANELS:
+            break
+        used += 2 * a.size
         mid = 0.5 * (a + b)
         left, right = (0.5 * (hi - lo_) * (g(0.5 * (hi - lo_)[:, None] * gx + 0.5 * (lo_ + hi)[:, None]) @ gw)
                        for lo_, hi in ((a, mid), (mid, b)))
@@ -150,9 +157,10 @@ def _refined(g, a: np.ndarray, b: np.ndarray, whole: np.ndarray, scale: np.ndarr
         total += halves[:, ~bad].sum(axis=1)
         if not bad.any():
             return total
+        last = halves[:, bad].sum(axis=1)
         a, b = np.concatenate([a[bad], mid[bad]]), np.concatenate([mid[bad], b[bad]])
         whole = np.concatenate([left[:, bad], right[:, bad]], axis=1)
-    return total + halves[:, bad].sum(axis=1)
+    return total + last
 
 
 def margin_gradients(plant: FractionalTF, c: FOPID, m: Margins, params: tuple[str, ...]) -> dict:

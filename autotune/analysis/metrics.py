@@ -215,10 +215,12 @@ def _split_panels(g, x_lo: float, x_hi: float, rel_tol: float, rounds: int = 50,
     return refine_panels(g, a, b, _gl_panels(g, a, b, rule), rel_tol, rule, rounds)
 
 
-#: the panels :func:`refine_panels` evaluates at most (its splits stop there): a resonance of damping 1e-3 needs
-#: ~2 panels a round for ~12 rounds; ten rounds at most (the limit until 2026-12-25) left 1e-5 of the ISE out on
-#: -31.6 (s^2 + 1) / (s (s + 1)) under 5 + 6/s (closed-loop poles -0.00025 +- 1.0029j), found by the ISE property
-REFINE_MAX_PANELS = 4000
+#: the panels :func:`refine_panels` evaluates at most (its splits stop there; ~240,000 integrand values): a
+#: resonance of damping 2.5e-4 needs ~2 panels a round for ~12 rounds; ten rounds at most (the limit until
+#: 2026-12-25) left 1e-5 of the ISE out on -31.6 (s^2 + 1) / (s (s + 1)) under 5 + 6/s (closed-loop poles
+#: -0.00025 +- 1.0029j, found by the ISE property) and 38 % at gain 300, while a noisy integrand could double its
+#: panels ten times
+REFINE_MAX_PANELS = 20_000
 
 
 def refine_panels(g, a: np.ndarray, b: np.ndarray, whole: np.ndarray, rel_tol: float, rule=None, rounds: int = 50,
