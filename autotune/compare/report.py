@@ -370,6 +370,9 @@ def write_report(out, comparison, rows: list[dict]) -> Path:
         lines += [f"- The budget bounds each solver call: a tune's reruns (from its best feasible search point, "
                   f"after a failed certificate, from the stable cell of the boundary locus) get their own, so {len(over)} of "
                   f"{len(rows)} stored runs used more (at most {max(over)}); the profiles count every evaluation."]
+    lines += ["- Gradient-based solvers (SLSQP, LD_SLSQP, trust-constr, multistart:SLSQP) get the gradients the search "
+              "states (`autotune.search_gradient`; not counted as evaluations) and difference f and g (each moved point "
+              "an evaluation) only where no form applies."]
     t = Table(comparison, rows)
     solved = int(np.sum(~np.isnan(t.best)))
     if t.incomplete:
