@@ -6,7 +6,8 @@ repeats. Per process:
 
 1. per-evaluation cost by metric at search fidelity, on distinct designs near the FO-PI optimum (so no
    per-design cache answers twice): stability, margins, Parseval ISE, peak |u| (stepping), the distance to
-   the stability boundary, and one whole search evaluation as the tuner makes it;
+   the stability boundary, one whole search evaluation as the tuner makes it, and the gradient the plain form
+   states at a point just evaluated (what an SLSQP iterate adds);
 2. the certificate (``autotune.tune._certify``) of distinct designs near each optimum;
 3. ``tune()`` of the seed problem for fopi and pi with each local solver in ``LOCAL`` (the default among
    them), wall time, evaluations, and the time spent in certificates inside the tune;
@@ -80,10 +81,13 @@ def _designs(family: str, n: int = N_DESIGNS):
     return out
 
 
-def _median_ms(fn, items, cpu: list | None = None) -> float:
-    """Median wall ms of ``fn`` over ``items``; the median CPU ms (this process) appended to ``cpu``."""
+def _median_ms(fn, items, cpu: list | None = None, before=None) -> float:
+    """Median wall ms of ``fn`` over ``items``; the median CPU ms (this process) appended to ``cpu``; ``before(x)``
+    run untimed before each."""
     ts, cs = [], []
     for x in items:
+        if before is not None:
+            before(x)
         c0, t0 = time.process_time(), time.perf_counter()
         fn(x)
         ts.append(time.perf_counter() - t0)
@@ -105,7 +109,8 @@ def _per_metric(problem) -> dict:
     out = {}
     # each row on its own set of designs, so no row profits from a cache another row filled
     sets = {k: _designs("fopi", N_DESIGNS + 3 * j)[3 * j:] if j else _designs("fopi")
-            for j, k in enumerate(("stability", "margins", "ise", "u_peak", "boundary_distance", "search_eval"))}
+            for j, k in enumerate(("stability", "margins", "ise", "u_peak", "boundary_distance", "search_eval",
+                                   "stated_gradient"))}
     out["stability"] = _median_ms(lambda c: closed_loop_stability(loop(c, g)), sets["stability"])
     out["margins"] = _median_ms(lambda c: margins(loop(c, g), sensitivity=False), sets["margins"])
     out["ise"] = _median_ms(lambda c: search_ise(g, c, "setpoint"), sets["ise"])
@@ -118,6 +123,16 @@ def _per_metric(problem) -> dict:
     out["boundary_distance"] = _median_ms(lambda c: stability_distance(problem, c, True), sets["boundary_distance"])
     out["search_eval"] = _median_ms(lambda c: (evaluate(problem, c, "search"), stability_distance(problem, c, True)),
                                     sets["search_eval"])
+    # what an SLSQP iterate adds to its evaluation: the gradient the plain form states at the point just evaluated
+    import numpy as np
+
+    from autotune.plain_form import compile_problem
+    from autotune.tune import with_family
+
+    plain = compile_problem(with_family(problem, "fopi"))
+    lo, hi = plain.extras["spec"]["lo"], plain.extras["spec"]["hi"]
+    units = [(np.array([c.kp, c.ki, c.lam]) - lo) / (hi - lo) for c in sets["stated_gradient"]]
+    out["stated_gradient"] = _median_ms(plain.jac, units, before=plain.g)   # each point evaluated first, as SLSQP
     return out
 
 
@@ -260,7 +275,9 @@ def table(runs: list[dict], total_s: float, starts: list[dict] | None = None) ->
     ]
     names = {"stability": "closed-loop stability (winding)", "margins": "margins (all crossings)",
              "ise": "ISE (Parseval, search quadrature on the plant's cached grid)", "u_peak": "peak |u| (stepping, search grid)",
-             "boundary_distance": "distance to the stability boundary", "search_eval": "one whole search evaluation"}
+             "boundary_distance": "distance to the stability boundary", "search_eval": "one whole search evaluation",
+             "stated_gradient": "the stated gradient at a point just evaluated (an SLSQP iterate's second part; by "
+                                "forward differences: three more evaluations)"}
     for k, label in names.items():
         lines.append(f"| {label} | {_med([x['per_metric_ms'][k] for x in runs]):.2f} |")
     lines += ["", "## Certificate (`_certify`: exact analysis, reference response of u, certified ISE)", "",
