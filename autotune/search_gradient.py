@@ -16,7 +16,6 @@ import numpy as np
 
 from autotune.analysis.design_gradient import PARAMS, ise_gradient, margin_gradients
 from autotune.evaluation import _SEARCH_DT_S, Evaluation
-from autotune.models.controllers import FOPID
 from autotune.problem import Problem
 
 
@@ -47,7 +46,7 @@ def metric_gradients(problem: Problem, ev: Evaluation, params: tuple[str, ...],
         elif name in ("u_peak_setpoint", "u_peak_load"):
             from autotune.analysis.search_peak import peak_gradient
 
-            moved = [(_moved(c, p, h), h) for p, h in zip(params, steps)]
+            moved = [(problem.design.replaced(c, **{p: getattr(c, p) + h}), h) for p, h in zip(params, steps)]
             grad = peak_gradient(g, c, name.split("_")[2], problem.horizon_s, _SEARCH_DT_S, moved)
         else:
             grad = None
@@ -55,12 +54,6 @@ def metric_gradients(problem: Problem, ev: Evaluation, params: tuple[str, ...],
             return None
         out[name] = np.asarray(grad, dtype=float)
     return out
-
-
-def _moved(c: FOPID, name: str, step: float) -> FOPID:
-    values = {"kp": c.kp, "ki": c.ki, "lam": c.lam}
-    values[name] += step
-    return FOPID(values["kp"], values["ki"], values["lam"])
 
 
 __all__ = ["metric_gradients"]

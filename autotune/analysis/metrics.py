@@ -473,22 +473,30 @@ def search_peak_abs(plant: FractionalTF, controller: FOPID, resp: TimeResponse) 
 
 
 def _refined_peak(plant: FractionalTF, controller: FOPID, which: str, t: np.ndarray, u: np.ndarray,
-                  fine_runs: dict | None = None, part: str = "all") -> float:
+                  fine_runs: dict | None = None) -> float:
     """:func:`search_peak_abs` of the stepping samples ``u`` on the uniform grid ``t``. ``fine_runs``: the fine runs
     already made for this loop and step, by window length (the windows of one search share them: a run depends
-    on its own grid only). ``part``: ``"coarse"``, the third part alone (the coarse samples' peak past the fine
-    window, 0 where there are none; no fine run), or ``"early"``, the first two alone."""
+    on its own grid only)."""
+    return max(peak_parts(plant, controller, which, t, u, fine_runs))
+
+
+def peak_parts(plant: FractionalTF, controller: FOPID, which: str, t: np.ndarray, u: np.ndarray,
+               fine_runs: dict | None = None, coarse_only: bool = False) -> tuple[float | None, float]:
+    """``(early, late)``: :func:`_refined_peak`'s first two parts (the bound on the first fine step and the fine
+    window's peak) and its third (the coarse samples' peak past the fine window, 0 where there are none); the peak
+    is the larger. ``coarse_only``: ``(None, late)``, without the fine run."""
     from autotune.analysis.stepping import stepping_linear
 
     n = len(u) - 1
     if n < 2:
-        return peak_abs(u)
+        return peak_abs(u), 0.0
     h = float(t[1] - t[0])
     tau = plant.split_delay()[2] or None
     i_top = int(np.argmax(np.abs(u)))
     w = min(max(PEAK_WINDOW_STEPS, i_top + 2 if i_top <= PEAK_WINDOW_STEPS else 0), n)
-    if part == "coarse":
-        return float(peak_abs(u[w:], h, tau, first=w)) if n > w else 0.0
+    late = float(peak_abs(u[w:], h, tau, first=w)) if n > w else 0.0
+    if coarse_only:
+        return None, late
     m = PEAK_REFINE
     tf = np.arange(w * m + 1) * (h / m)   # finer than resp's grid, which resolves the loop's fastest mode
     run = None if fine_runs is None else fine_runs.get(w)
@@ -499,7 +507,7 @@ def _refined_peak(plant: FractionalTF, controller: FOPID, which: str, t: np.ndar
             fine_runs[w] = run
     _, uf, ef, _ = run
     if not (np.all(np.isfinite(uf)) and np.all(np.isfinite(ef))):
-        return peak_abs(u, h, tau)   # a response that overflows has no peak to refine (an unstable loop)
+        return peak_abs(u, h, tau), 0.0   # a response that overflows has no peak to refine (an unstable loop)
     common = min(len(uf[::m]), w + 1)
     disc = float(np.max(np.abs(uf[::m][:common] - u[:common])))
     allowance = disc / (m - 1)
@@ -509,10 +517,7 @@ def _refined_peak(plant: FractionalTF, controller: FOPID, which: str, t: np.ndar
     if controller.kd:   # the PI bound lacks the derivative's part at t = 0 (Kd e(0+)/tf for a filtered integer one)
         first = max(first + abs(float(uf[0]) - controller.kp * float(ef[0])), abs(float(uf[0])))
     window = peak_abs(uf[1:], h / m, tau, first=1) + allowance
-    if part == "early":
-        return float(max(first, window))
-    rest = peak_abs(u[w:], h, tau, first=w) if n > w else 0.0
-    return float(max(first, window, rest))
+    return float(max(first, window)), late
 
 
 @dataclass(frozen=True)

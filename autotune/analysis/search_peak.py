@@ -16,8 +16,8 @@ import math
 import numpy as np
 
 from autotune.analysis.frequency import analysis_band
-from autotune.analysis.metrics import (_refined_peak, _split_panels, metric_step_s, refine_panels, search_peak_abs,
-                                       tail_slopes)
+from autotune.analysis.metrics import (_refined_peak, _split_panels, metric_step_s, peak_parts, refine_panels,
+                                       search_peak_abs, tail_slopes)
 from autotune.errors import AnalysisError
 from autotune.models.controllers import FOPID, loop
 from autotune.models.fractional_tf import FractionalTF
@@ -75,11 +75,10 @@ def peak_window(plant: FractionalTF, controller: FOPID, which: str, horizon_s: f
             _, u, _, _ = stepping_linear(plant, controller, which, t, kernel_samples=n_all)
         if not np.all(np.isfinite(u)):
             break   # the whole run says what happens (an unstable loop: cut, with a note)
-        peak = _refined_peak(plant, controller, which, t, u, fine_runs)
+        early, late = peak_parts(plant, controller, which, t, u, fine_runs)
+        peak = max(early, late)
         if tail.at(n * h) <= peak:
-            late = _refined_peak(plant, controller, which, t, u, part="coarse") > (1.0 + 1e-6) * _refined_peak(
-                plant, controller, which, t, u, fine_runs, part="early")   # (the fine run is in fine_runs)
-            return peak, n, h, int(np.argmax(np.abs(u))), late
+            return peak, n, h, int(np.argmax(np.abs(u))), late > (1.0 + 1e-6) * early
         if int(np.argmax(np.abs(u))) == n:   # |u| still rising at the window's end: its peak is later
             n = 4 * n
         else:
@@ -110,7 +109,7 @@ def peak_gradient(plant: FractionalTF, controller: FOPID, which: str, horizon_s:
         if not np.all(np.isfinite(u)):
             return None
         if late:   # the peak is the coarse samples' there too (a move of ~h_i cannot lift the fine window's 1e-6)
-            out[i] = (_refined_peak(plant, c, which, t, u, part="coarse") - base) / step
+            out[i] = (peak_parts(plant, c, which, t, u, coarse_only=True)[1] - base) / step
         else:
             out[i] = (_refined_peak(plant, c, which, t, u) - base) / step
     return out if np.all(np.isfinite(out)) else None
