@@ -22,6 +22,7 @@ from autotune.member_pool import MemberPool
 from autotune.robust import combine, evaluate_set, member_problems
 from autotune.search_gradient import metric_gradients
 from autotune.solvers import PlainProblem
+from autotune.solvers.base import forward_steps
 from autotune.tune_starts import design_starts
 
 BACKOFF = 1e-4
@@ -166,9 +167,7 @@ def compile_problem(problem: Problem, pool: MemberPool | None = None) -> PlainPr
             return None
         c, ev = designs[key]
         span = hi - lo
-        h_u = 1e-5 * np.maximum(np.abs(u), 1e-3)    # finite_difference_gradient's steps, inward at the top
-        h_u = np.where(u + h_u > 1.0, -h_u, h_u)
-        steps = tuple(float(v) for v in h_u * span)
+        steps = tuple(float(v) for v in forward_steps(u, np.ones(u.size)) * span)   # finite_difference_gradient's
         grads = metric_gradients(problem, ev, names, steps)
         if grads is None:
             return None

@@ -186,19 +186,24 @@ class Solver:
         raise NotImplementedError
 
 
+def forward_steps(x: np.ndarray, ub: np.ndarray, rel: float = 1e-5) -> np.ndarray:
+    """The forward-difference step of each variable: ``rel * max(|x|, 1e-3)``, negative where it would pass ``ub``."""
+    h = rel * np.maximum(np.abs(x), 1e-3)
+    return np.where(x + h > ub, -h, h)
+
+
 def finite_difference_gradient(fun, x: np.ndarray, lb: np.ndarray, ub: np.ndarray, rel: float = 1e-5):
     """Forward differences, stepping inward at the bounds (values are vectors or scalars)."""
     f0 = np.atleast_1d(fun(x))
     jac = np.empty((f0.size, x.size))
+    steps = forward_steps(x, ub, rel)
     for i in range(x.size):
-        h = rel * max(abs(x[i]), 1e-3)
+        h = float(steps[i])
         xi = x.copy()
-        if xi[i] + h > ub[i]:
-            h = -h
         xi[i] += h
         jac[:, i] = (np.atleast_1d(fun(xi)) - f0) / h
     return f0, jac
 
 
 __all__ = ["Status", "PlainProblem", "Options", "SolverResult", "Counted", "Solver", "BIG",
-           "finite_difference_gradient"]
+           "finite_difference_gradient", "forward_steps"]
