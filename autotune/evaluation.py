@@ -20,6 +20,7 @@ from autotune.analysis.derivative_action import u_unbounded_at_start
 from autotune.analysis.margins import Margins, margins
 from autotune.analysis.search_ise import search_ise
 from autotune.analysis.metrics import ise_parseval, metric_step_s, peak_abs, response_metrics, response_peak
+from autotune.analysis.nyquist_count import nyquist_verdict
 from autotune.analysis.sbl import Tester, boundary_curves
 from autotune.analysis.sbl_distance import boundary_distance
 from autotune.analysis.search_peak import search_peak_u
@@ -250,7 +251,9 @@ def evaluate(problem: Problem, c: FOPID, fidelity: str = "certify") -> Evaluatio
     """Stability, margins, the objective and every constraint of ``c`` on the problem's plant
     (one BLAS thread inside: see :mod:`autotune.analysis.threads`)."""
     L = loop(c, problem.plant)
-    v = closed_loop_stability(L)
+    v = nyquist_verdict(L) if fidelity == "search" else None   # (the roots it isolates are the margins')
+    if v is None:
+        v = closed_loop_stability(L)
     values: dict = {}
     notes: list[str] = []
     if not v.stable:
@@ -259,7 +262,7 @@ def evaluate(problem: Problem, c: FOPID, fidelity: str = "certify") -> Evaluatio
         return Evaluation(c, False, v.rhp_poles, None, values, math.inf, g, fidelity, ("closed loop unstable",), (why,))
     parts = problem.objective_parts()
     names = [m for m, _ in parts] + [k.metric for k in problem.constraints]
-    m = margins(L, sensitivity=fidelity == "certify" or "ms" in names)
+    m = margins(L, sensitivity=fidelity == "certify" or "ms" in names, stable=True)
     cache: dict = {}
     for name in dict.fromkeys(names):
         try:

@@ -12,7 +12,7 @@ from hypothesis import given, settings, strategies as st
 from scipy import fft, linalg, signal, special as sp
 
 from autotune.analysis.matrices import balance, controllable_form, expm
-from autotune.analysis.special import binom, rgamma
+from autotune.analysis.special import binom, even_binoms, rgamma
 from autotune.analysis.stepping import fast_len
 
 
@@ -33,6 +33,12 @@ def test_rgamma_poles_and_closed_forms():
 @given(st.floats(-2.5, 3.5).filter(lambda a: abs(a - round(a)) > 1e-9 or a >= 0), st.integers(0, 14))
 def test_binom_equals_scipy(a, k):
     assert binom(a, k) == pytest.approx(float(sp.binom(a, k)), rel=1e-12, abs=1e-14)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(-2.5, 3.5), st.integers(0, 8))
+def test_even_binoms_are_binom_at_even_k_to_the_bit(a, n):
+    assert even_binoms(a, n) == [binom(a, 2 * k) for k in range(n + 1)]
 
 
 def test_binom_integer_cases():

@@ -455,18 +455,19 @@ def _loop_at(loop: FractionalTF, n0, d0, delay_s: float, w, notes: list[str] | N
         return np.exp(ln - ld) * (vn / vd) * np.exp(-1j * w * delay_s)
 
 
-def margins(loop: FractionalTF, sensitivity: bool = True) -> Margins:
-    """All crossings and the margins of the open loop ``L = C G`` (unity negative feedback).
+def margins(loop: FractionalTF, sensitivity: bool = True, stable: bool | None = None) -> Margins:
+    """All crossings and the margins of the open loop ``L = C G`` (unity negative feedback). ``stable``: the closed
+    loop's verdict where the caller has it (None: asked of :func:`closed_loop_stability` where the margins need it).
 
     >>> from autotune.models import fopi, loop, table1_plant
     >>> m = margins(loop(fopi(2.5732, 1.45204, 1.2), table1_plant()))
     >>> round(m.pm_deg, 3), m.gm_db
     (95.827, inf)
     """
-    return _margins(loop, sensitivity)[0]
+    return _margins(loop, sensitivity, stable)[0]
 
 
-def _margins(loop: FractionalTF, sensitivity: bool) -> tuple[Margins, float | None]:
+def _margins(loop: FractionalTF, sensitivity: bool, stable: bool | None = None) -> tuple[Margins, float | None]:
     """:func:`margins` and, with dead time, the loop gain down to which phase crossovers were searched."""
     loop.require_proper("loop L")
     if loop.num.is_zero:  # L = 0: k L = 0 for every k, stable or not as D is
@@ -551,7 +552,7 @@ def _margins(loop: FractionalTF, sensitivity: bool) -> tuple[Margins, float | No
         ranges = gain_ranges(full, gm_all, tail)
         notes.append("gains k > 0 with k L closed-loop stable: " + format_ranges(ranges, tail))
     elif full.hidden_origin_order > 0 or (np.isfinite(gm_all).sum() < MAX_RANGE_TESTS
-                                          and not stable_or_undecided(full)):
+                                          and not (stable_or_undecided(full) if stable is None else stable)):
         try:  # an unstable loop: is any gain k > 0 stable? (one exact test per interval between crossing gains)
             ranges = gain_ranges(full, gm_all, tail)
         except (AnalysisError, ModelError) as exc:

@@ -16,6 +16,7 @@ import math
 import numpy as np
 
 from autotune.analysis.frequency import analysis_band
+from autotune.analysis.stability import characteristic
 from autotune.analysis.metrics import (_refined_peak, _split_panels, metric_step_s, peak_parts, refine_panels,
                                        search_peak_abs, tail_slopes)
 from autotune.errors import AnalysisError
@@ -285,7 +286,8 @@ def loop_band(plant: FractionalTF, controller: FOPID) -> tuple[float, float]:
     c_break = (abs(ki) / abs(kp)) ** (1.0 / lam) if (kp and ki and lam > 0) else math.nan
     lo, hi = _plant_band(plant, (c_break,))
     L = loop(controller, plant)
-    q_lo, q_hi = analysis_band((L.den + L.num).without_delay(), extra=[1.0])
+    q = characteristic(L) if not L.hidden_origin_order else L.den + L.num   # (the former memoised: the same Q)
+    q_lo, q_hi = analysis_band(q.without_delay(), extra=[1.0])
     return min(lo, q_lo), max(hi, q_hi)
 
 

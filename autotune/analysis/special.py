@@ -30,4 +30,15 @@ def binom(a: float, k: int) -> float:
     return out
 
 
-__all__ = ["rgamma", "binom"]
+def even_binoms(a: float, n: int) -> list[float]:
+    """``[binom(a, 0), binom(a, 2), ..., binom(a, 2 n)]``: the running product of :func:`binom` read at its even
+    steps (the same operations in the same order: the same bits, one pass instead of n)."""
+    out, acc = [1.0], 1.0
+    for i in range(2 * n):
+        acc *= (a - i) / (i + 1)
+        if i % 2:
+            out.append(acc)
+    return out
+
+
+__all__ = ["rgamma", "binom", "even_binoms"]

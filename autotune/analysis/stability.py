@@ -445,6 +445,7 @@ def cancelled_to_rounding(q: QuasiPolynomial, d: QuasiPolynomial, n: QuasiPolyno
     return QuasiPolynomial.from_terms((t.coef, t.order, t.delay_s) for t in keep)
 
 
+@functools.lru_cache(maxsize=64)   # by content: the search's verdict and its band ask for one loop's Q alike
 def characteristic(loop: FractionalTF) -> QuasiPolynomial:
     """``Q = s^h (D + N)`` for ``L = N/D``: the closed-loop poles (of all four maps S, CS, GS, T) are the
     zeros of Q; ``h = loop.hidden_origin_order`` puts back a factor ``s^h`` that C and G cancelled."""

@@ -39,8 +39,8 @@ import numpy as np
 
 from autotune.analysis.matrices import controllable_form, expm
 from autotune.analysis.plant_cache import kernel_cache
-from autotune.analysis.special import binom
-from autotune.analysis.unstable_weighting import grows, weighted_solve
+from autotune.analysis.special import even_binoms
+from autotune.analysis.unstable_weighting import grows, input_scale, weighted_solve
 from autotune.errors import AnalysisError, ModelError
 from autotune.models.controllers import FOPID
 from autotune.models.fractional_tf import FractionalTF
@@ -109,12 +109,14 @@ def _second_difference_power(a: float, m: np.ndarray, m_series: int = 64) -> np.
     ml = m[~small]
     if ml.size:
         n_terms = int(math.ceil(17.0 / math.log10(m_series * m_series))) + 1
+        b = even_binoms(a, n_terms)
         x2 = 1.0 / (ml * ml)
-        acc = np.full(ml.shape, binom(a, 2 * n_terms))
+        acc = np.full(ml.shape, b[n_terms])
         for k in range(n_terms - 1, 0, -1):
-            acc = acc * x2 + binom(a, 2 * k)
+            acc = acc * x2 + b[k]
         out[~small] = 2.0 * ml**a * acc * x2
     return out
+
 
 
 @kernel_cache   # the same for every design of a search on one grid (bounded, by content)
@@ -391,8 +393,10 @@ def stepping_linear(plant: FractionalTF, controller: FOPID, which: str, t_s: np.
         return _solve_linear(kg, cg, kc, cc, kp, ki, r, d, dout, weight, km, cm)
 
     r, d, dout = input_signals(which, n, signals)
+    scale = 1.0 if signals is None else input_scale(r, d, dout)   # (a unit step's: 1)
     y, u, e = solve(kg, cg, kc, cc, kp, ki, r, d, dout, None)
-    if grows(y, u, r, d, dout) or _rounding(kg, kc, kp, ki, y, u, e, r, d, dout, 0.0, h, km) > ROUNDING_LIMIT:
+    if grows(y, u, r, d, dout, scale) or _rounding(kg, kc, kp, ki, y, u, e, r, d, dout, 0.0, h, km,
+                                                   scale) > ROUNDING_LIMIT:
         # an unstable loop (or plant): the FFT products err by ~1e-16 of the largest (latest) sample
         # everywhere, which swamps the early samples. Weight every sequence by e^{-sigma t} (convolutions
         # commute with it) so the weighted solution stays O(1), solve, and unweight.
@@ -413,9 +417,10 @@ def stepping_linear(plant: FractionalTF, controller: FOPID, which: str, t_s: np.
 
 #: the relative rounding error the linear stepping accepts at any sample (a priori bound, see below)
 ROUNDING_LIMIT = 1e-6
+_EPS = float(np.finfo(float).eps)
 
 
-def _rounding(kg, kc, kp, ki, y, u, e, r, d, dout, sigma, h, km=None) -> float:
+def _rounding(kg, kc, kp, ki, y, u, e, r, d, dout, sigma, h, km=None, scale=None) -> float:
     """A bound on the FFT rounding at every sample: ``eps log2(N) |k|_2 |x|_2`` of the weighted
     sequences (Cauchy-Schwarz on each product), unweighted, against the response's envelope so far
     (its running maximum: zero crossings of a growing oscillation are not a loss). It is small
@@ -429,12 +434,14 @@ def _rounding(kg, kc, kp, ki, y, u, e, r, d, dout, sigma, h, km=None) -> float:
         if n < 2:
             return 0.0
         x, kg, kc = x[:n], kg[:n], kc[:n]
-        scale = max(float(np.max(np.abs(r))), float(np.max(np.abs(d))), float(np.max(np.abs(dout))), 1e-300)
-        c = np.finfo(float).eps * math.log2(2 * n)
+        if scale is None:
+            scale = input_scale(r, d, dout)
+        c = _EPS * math.log2(2 * n)
         km = np.zeros(n) if km is None else km[:n]
         if sigma == 0.0:   # unweighted (the common, stable case): the bound is one number over the smallest envelope
-            k_norm = (float(np.linalg.norm(kg)) * (1.0 + abs(kp) + abs(ki) * float(np.linalg.norm(kc)))
-                      + float(np.linalg.norm(km)))
+            k_norm = float(np.linalg.norm(kg)) * (1.0 + abs(kp) + abs(ki) * float(np.linalg.norm(kc)))
+            if km.any():   # (+ 0.0 for none: the same number)
+                k_norm += float(np.linalg.norm(km))
             return c * k_norm * float(np.linalg.norm(x)) / max(float(x[0]), scale)
         w = np.exp(-sigma * np.arange(n) * h)
         k_norm = (float(np.linalg.norm(kg * w)) * (1.0 + abs(kp) + abs(ki) * float(np.linalg.norm(kc * w)))

@@ -14,12 +14,19 @@ import math
 import numpy as np
 
 
-def grows(y, u, r, d, dout) -> bool:
-    """Not finite, or the last quarter above 1e6 times the inputs' scale: the loop is unstable."""
+def input_scale(r, d, dout) -> float:
+    """The inputs' scale: their largest magnitude (1e-300 for none)."""
+    return max(float(np.max(np.abs(r))), float(np.max(np.abs(d))), float(np.max(np.abs(dout))), 1e-300)
+
+
+def grows(y, u, r, d, dout, scale: float | None = None) -> bool:
+    """Not finite, or the last quarter above 1e6 times the inputs' scale (:func:`input_scale`, unless given): the
+    loop is unstable."""
     if not (np.all(np.isfinite(y)) and np.all(np.isfinite(u))):
         return True
     q = max(len(y) // 4, 1)
-    scale = max(float(np.max(np.abs(r))), float(np.max(np.abs(d))), float(np.max(np.abs(dout))), 1e-300)
+    if scale is None:
+        scale = input_scale(r, d, dout)
     return max(float(np.max(np.abs(y[-q:]))), float(np.max(np.abs(u[-q:])))) > 1e6 * scale
 
 
@@ -30,7 +37,7 @@ def weighted_solve(solve, kg, cg, kc, cc, kp, ki, r, d, dout, h):
     if the plant's kernels grow faster than the loop, moved halfway to their rate (one more pass)."""
     n = len(r) - 1
     t = np.arange(n + 1) * h
-    scale = max(float(np.max(np.abs(r))), float(np.max(np.abs(d))), float(np.max(np.abs(dout))), 1e-300)
+    scale = input_scale(r, d, dout)
     m = n
     while True:   # a finite prefix (the scheme is causal: a prefix solves the first samples)
         yp, up, _ = solve(kg[:m + 1], cg[:m + 1], kc[:m + 1], cc[:m + 1], kp, ki, r[:m + 1], d[:m + 1],
