@@ -17,6 +17,7 @@ import numpy as np
 from autotune.analysis.lazy_scipy import integration_warning, quad   # scipy.integrate on first use
 
 from autotune.analysis.frequency import analysis_band
+from autotune.analysis.step_bound import resolves_without_grid
 from autotune.errors import AccuracyWarning, AnalysisError
 from autotune.analysis.timeresp import (GROWTH_NOTE, STEP_LIMIT, UNSTABLE_NOTE, TimeResponse, _signals, check_steps,
                                         fastest_mode_rad_s, step_resolves)
@@ -567,15 +568,19 @@ def metric_step_s(plant: FractionalTF, controller: FOPID, horizon_s: float, dt_s
             raise AnalysisError(f"{name} must be a finite number > 0, got {v!r}")
     check_steps(horizon_s / dt_s, f"the time-domain metrics over horizon_s = {horizon_s:g} s with dt {dt_s:g} s",
                 "shorten the horizon ([evaluation] horizon_s, --horizon)")
-    w_fast = fastest_mode_rad_s(plant, controller)
-    if not math.isfinite(w_fast):
-        raise AnalysisError(
-            "the loop's fastest closed-loop mode has no finite bound (|L(jw) - L(inf)| does not fall below 1/2 "
-            "within the analysis band): no time step resolves it")
-    h = dt_s if step_resolves(dt_s, w_fast) else STEP_LIMIT / w_fast
+    if resolves_without_grid(plant, controller, dt_s, STEP_LIMIT):   # the grid's answer, proved by a bound
+        h = dt_s
+    else:
+        w_fast = fastest_mode_rad_s(plant, controller)
+        if not math.isfinite(w_fast):
+            raise AnalysisError(
+                "the loop's fastest closed-loop mode has no finite bound (|L(jw) - L(inf)| does not fall below 1/2 "
+                "within the analysis band): no time step resolves it")
+        h = dt_s if step_resolves(dt_s, w_fast) else STEP_LIMIT / w_fast
     n = math.ceil(horizon_s / h * (1 - 1e-12))
     cap = MAX_METRIC_STEPS if plant.is_integer_order else MAX_METRIC_STEPS_FO
     if n > cap:
+        w_fast = fastest_mode_rad_s(plant, controller)
         raise AnalysisError(
             f"the loop's fastest closed-loop mode (~{w_fast:.3g} rad/s) needs {n:.3g} steps of {h:.3g} s over the "
             f"metrics' horizon {horizon_s:g} s; the limit is {cap:.3g} steps: shorten the horizon")
