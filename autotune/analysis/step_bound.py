@@ -14,7 +14,6 @@ the grid is built only where the bound does not settle it.
 from __future__ import annotations
 
 import functools
-import math
 
 import numpy as np
 
