@@ -26,15 +26,21 @@ AXIS_TOL = 1e-9
 def axis_roots(q: QuasiPolynomial, tol: float = AXIS_TOL) -> np.ndarray:
     """Every ``w > 0`` (floats, sorted) with ``Q(jw) = 0`` for a delay-free Q, any multiplicity.
 
-    Memoised on ``Q / s^a``, ``a`` the lowest order (margins and stability ask for a loop's ``s^lam D`` alike).
+    Memoised on Q and on ``Q / s^a``, ``a`` the lowest order (margins and stability ask for a loop's ``s^lam D``
+    alike, several times per design; the isolation is done once per plant, not per design).
     """
+    return np.array(_axis_roots_of(q, float(tol)))
+
+
+@functools.lru_cache(maxsize=256)
+def _axis_roots_of(q: QuasiPolynomial, tol: float) -> tuple[float, ...]:
     if q.is_zero:
         raise ModelError("axis_roots: the quasi-polynomial is identically zero")
     if q.has_delay:
         raise AnalysisError("axis_roots needs a delay-free quasi-polynomial")
     if q.lowest_order > 0:  # (jw)^a has no zero at w > 0: Q / s^a has the same ones, and the same content for
-        q = q.shift(order=-q.lowest_order)  # every lam of a loop's s^lam D (one isolation per plant, not per design)
-    return np.array(_axis_roots(q, float(tol)))
+        q = q.shift(order=-q.lowest_order)  # every lam of a loop's s^lam D
+    return _axis_roots(q, tol)
 
 
 @functools.lru_cache(maxsize=512)

@@ -27,12 +27,12 @@ def break_frequencies(*qps: QuasiPolynomial) -> np.ndarray:
 
 @lru_cache(maxsize=1024)
 def _breaks(qp: QuasiPolynomial) -> np.ndarray:
-    la = np.array([math.log(abs(t.coef)) for t in qp.terms])
-    a = np.array([t.order for t in qp.terms])
-    i, j = np.triu_indices(a.size, 1)
-    keep = a[i] != a[j]
-    x = (la[i] - la[j])[keep] / (a[j] - a[i])[keep]
-    out = np.exp(x[np.abs(x) < _LOG_FLOAT_MAX])
+    """The breaks of the term pairs ``i < j`` (row by row), ``exp((log|c_i| - log|c_j|) / (a_j - a_i))``."""
+    la = [math.log(abs(t.coef)) for t in qp.terms]
+    a = [t.order for t in qp.terms]
+    n = len(a)
+    x = [(la[i] - la[j]) / (a[j] - a[i]) for i in range(n) for j in range(i + 1, n) if a[i] != a[j]]
+    out = np.exp(np.array([v for v in x if abs(v) < _LOG_FLOAT_MAX], dtype=float))
     out.setflags(write=False)
     return out
 
