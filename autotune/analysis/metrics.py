@@ -148,12 +148,13 @@ def _tail_slope(g, x_edge: float, side: float, which: str, slope_tol: float = 1e
     return _picked_slope(g, xs, g(xs.ravel()).reshape(xs.shape), x_edge, side, which, slope_tol)
 
 
-def tail_slopes(g, x_lo_edge: float, x_hi_edge: float, which: str,
-                slope_tol: float = 1e-7) -> tuple[tuple[float, float], tuple[float, float]]:
+def tail_slopes(g, x_lo_edge: float, x_hi_edge: float, which: str, slope_tol: float = 1e-7,
+                probe=None) -> tuple[tuple[float, float], tuple[float, float]]:
     """:func:`_tail_slope` at both ends of a band, ``((x_lo, k_lo), (x_hi, k_hi))``, the candidate points of both
-    in one evaluation of g (the same points and values: the same result)."""
+    in one evaluation of g (the same points and values: the same result); ``probe`` (default g) evaluates g there
+    (the search's ISE and tail bound share one plant response at the candidates)."""
     lo, hi = _slope_candidates(x_lo_edge, -1.0), _slope_candidates(x_hi_edge, +1.0)
-    vals = g(np.concatenate([lo.ravel(), hi.ravel()]))
+    vals = (probe or g)(np.concatenate([lo.ravel(), hi.ravel()]))
     v_lo, v_hi = vals[: lo.size].reshape(lo.shape), vals[lo.size:].reshape(hi.shape)
     return (_picked_slope(g, lo, v_lo, x_lo_edge, -1.0, which, slope_tol),
             _picked_slope(g, hi, v_hi, x_hi_edge, +1.0, which, slope_tol))

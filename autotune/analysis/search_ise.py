@@ -24,7 +24,7 @@ import math
 import numpy as np
 
 from autotune.analysis.metrics import ise_parseval, tail_slopes
-from autotune.analysis.search_peak import _DECADES, _LN10, decades_integral, loop_band, plant_edges
+from autotune.analysis.search_peak import _DECADES, _LN10, decades_integral, loop_band, plant_edges, plant_probe
 from autotune.models.controllers import FOPID
 from autotune.models.fractional_tf import FractionalTF
 
@@ -65,8 +65,9 @@ def ise_band(plant: FractionalTF, controller: FOPID, which: str) -> tuple[int, i
     lo, hi = loop_band(plant, controller)
     if not (1e-250 < lo and hi < 1e250):
         return None
-    (x_lo, k_lo), (x_hi, k_hi) = tail_slopes(_integrand(plant, controller, which)[1], math.log(lo), math.log(hi),
-                                             which)
+    spectrum, g = _integrand(plant, controller, which)
+    (x_lo, k_lo), (x_hi, k_hi) = tail_slopes(g, math.log(lo), math.log(hi), which,
+                                             probe=lambda x: spectrum(*plant_probe(plant, x)[:2]))
     if not (k_lo > 1e-9 and k_hi < -1e-9):
         return 0, 0, k_lo, k_hi   # an infinite ISE: no decades to integrate
     i0, i1 = math.floor(x_lo / _LN10) - _DECADES[0], math.ceil(x_hi / _LN10) - _DECADES[0]

@@ -214,7 +214,8 @@ def tail_decay(plant: FractionalTF, controller: FOPID, which: str) -> tuple[floa
     if not (1e-250 < lo and hi < 1e250):
         return None
     try:
-        (x_lo, k_lo), (x_hi, k_hi) = tail_slopes(g, math.log(lo), math.log(hi), which, TAIL_SLOPE_TOL)
+        (x_lo, k_lo), (x_hi, k_hi) = tail_slopes(g, math.log(lo), math.log(hi), which, TAIL_SLOPE_TOL,
+                                                 lambda x: _dw_squared(controller, which, *plant_probe(plant, x)))
     except AnalysisError:
         return None
     if not (k_lo > 1e-6 and k_hi < -1e-6):
@@ -272,6 +273,24 @@ def _plant_jw(plant: FractionalTF, w: np.ndarray) -> tuple[np.ndarray, np.ndarra
     with np.errstate(all="ignore"):
         gg = num / den
         return gg, (num_dw - gg * den_dw) / den
+
+
+_PROBES: dict = {}
+
+
+def plant_probe(plant: FractionalTF, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(w, G(jw), dG/dw)`` at ``w = e^x``: :func:`_plant_jw`, memoised for the last few ``x`` (the search's ISE
+    and tail bound probe one design's band ends at the same points; ``G`` is bit for bit ``num.at_jw / den.at_jw``,
+    as the ISE's own integrand forms it: the broadcast of :meth:`QuasiPolynomial.at_jw_and_dw` is at_jw's)."""
+    key = (plant, x.tobytes())
+    out = _PROBES.get(key)
+    if out is None:
+        w = np.exp(x)
+        out = (w, *_plant_jw(plant, w))
+        if len(_PROBES) >= 4:
+            _PROBES.clear()
+        _PROBES[key] = out
+    return out
 
 
 @functools.lru_cache(maxsize=256)   # the search's ISE and peak-|u| bound of one design ask alike (by content)
