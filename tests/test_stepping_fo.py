@@ -145,3 +145,26 @@ def test_error_keeps_falling_as_dt_shrinks_with_fo_numerators_above_one(num, den
     errs = _errors(g, c, (1e-3, 5e-4, 2.5e-4), 10.0)
     p = stated_order(g, c)
     assert all(errs[i + 1] <= errs[i] * 2.0 ** -(p - 0.15) for i in range(2)), (errs, p)
+
+
+def test_the_controllers_kernels_do_not_depend_on_what_was_asked_before():
+    # fractional_integral_kernels takes its step-free sequences from the longest run of the same lam asked so far
+    # (the search's fine window after its coarse one): every order of asking gives the formula's own values
+    import autotune.analysis.stepping as S
+
+    def direct(lam, h, n):
+        m = np.arange(1, n + 1).astype(float)
+        a = lam + 1.0
+        k = np.concatenate([[h**lam / math.gamma(lam + 2.0)],
+                            h**lam / math.gamma(lam + 2.0) * S._second_difference_power(a, m)])
+        k0 = np.concatenate([[0.0], h**lam * (m**lam / math.gamma(lam + 1.0)
+                                              - (m**a - (m - 1) ** a) / math.gamma(lam + 2.0))])
+        return k, k0
+
+    rng = np.random.default_rng(2)
+    for _ in range(40):
+        lam = float(rng.uniform(0.05, 1.95))
+        for h, n in ((5e-3, int(rng.integers(2, 400))), (5e-3 / 16, 64), (1e-3, int(rng.integers(2, 900))), (0.1, 3)):
+            S.fractional_integral_kernels.cache_clear()
+            got, want = S.fractional_integral_kernels(lam, h, n), direct(lam, h, n)
+            assert all(np.array_equal(g, w) for g, w in zip(got, want)), (lam, h, n)

@@ -121,18 +121,42 @@ def _second_difference_power(a: float, m: np.ndarray, m_series: int = 64) -> np.
 
 @kernel_cache   # the same for every design of a search on one grid (bounded, by content)
 def fractional_integral_kernels(lam: float, h: float, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(k, kappa0)`` of ``s**-lam`` (lam > 0) on n + 1 samples of step h."""
-    a = lam + 1.0
+    """``(k, kappa0)`` of ``s**-lam`` (lam > 0) on n + 1 samples of step h: h^lam times the step-free sequences of
+    :func:`_kernel_shapes`."""
     scale = h**lam / math.gamma(lam + 2.0)
+    second, start = _kernel_shapes(lam, n)
     k = np.empty(n + 1)
     k[0] = scale
-    m = np.arange(1, n + 1)
-    k[1:] = scale * _second_difference_power(a, m)
+    k[1:] = scale * second[:n]
     kappa0 = np.zeros(n + 1)
-    # kappa0_n = h^lam [n^lam / Gamma(lam+1) - (n^a - (n-1)^a) / Gamma(lam+2)]
-    nn = m.astype(float)
-    kappa0[1:] = h**lam * (nn**lam / math.gamma(lam + 1.0) - (nn**a - (nn - 1) ** a) / math.gamma(lam + 2.0))
+    kappa0[1:] = h**lam * start[:n]
     return k, kappa0
+
+
+_SHAPES: dict = {}
+
+
+def _kernel_shapes(lam: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``((m+1)^a - 2 m^a + (m-1)^a, m^lam / Gamma(lam+1) - (m^a - (m-1)^a) / Gamma(lam+2))`` for m = 1..(at least)
+    n, a = lam + 1: the kernels without their factors of h (``kappa0_m = h^lam [...]``). Memoised for the last few lam
+    with the longest n asked (each element depends on m alone: a prefix is the shorter run's sequence to the bit, so
+    the search's fine window, h/16, takes its kernels from the coarse window's of the same design)."""
+    hit = _SHAPES.get(lam)
+    if hit is not None and hit[0].size >= n:
+        return hit
+    a = lam + 1.0
+    m = np.arange(1, n + 1)
+    nn = m.astype(float)
+    out = (_second_difference_power(a, m),
+           nn**lam / math.gamma(lam + 1.0) - (nn**a - (nn - 1) ** a) / math.gamma(lam + 2.0))
+    if n <= _MAX_SHAPE_SAMPLES:   # (a long reference run's are not kept: 16 MB per million samples)
+        if len(_SHAPES) >= 8:
+            _SHAPES.clear()
+        _SHAPES[lam] = out
+    return out
+
+
+_MAX_SHAPE_SAMPLES = 20_000
 
 
 def _state_space(plant: FractionalTF):
@@ -457,6 +481,8 @@ def _solve_linear(kg, cg, kc, cc, kp, ki, r, d, dout, weight, km=None, cm=None):
     ``M = Kd s^mu G/(tf s + 1)`` (:mod:`autotune.analysis.derivative_action`), which adds ``M e`` to y; the
     u returned is then the PI part alone."""
     n1 = len(r)
+    if n1 <= DIRECT_MAX_SAMPLES and km is None and weight is None:   # (a PI loop: no derivative's terms)
+        return _solve_linear_direct(kg, cg, kc, cc, kp, ki, r, d, dout, None, None)
     if km is None:
         km, cm = np.zeros(n1), np.zeros(n1)
     km, cm = km[:n1], cm[:n1]
@@ -497,19 +523,27 @@ DIRECT_MAX_SAMPLES = 256
 
 
 def _solve_linear_direct(kg, cg, kc, cc, kp, ki, r, d, dout, km, cm):
-    """:func:`_solve_linear` for short grids, the same equations without FFTs (agree to rounding)."""
+    """:func:`_solve_linear` for short grids, the same equations without FFTs (agree to rounding); ``km = cm =
+    None``: no derivative's block (its terms, all zero, left out)."""
     n = len(r)
 
     def conv(a, b):
         return np.convolve(a[:n], b[:n])[:n]
 
     D0 = kg[0] + cg[0]
-    e0 = (r[0] - dout[0] - D0 * d[0]) / _well_posed(1.0 + D0 * kp + km[0] + cm[0], D0 * kp + km[0] + cm[0])
+    m0 = 0.0 if km is None else km[0] + cm[0]
+    e0 = (r[0] - dout[0] - D0 * d[0]) / _well_posed(1.0 + D0 * kp + m0, D0 * kp + m0)
     u0 = kp * e0 + ki * (kc[0] + cc[0]) * e0
-    A = kp * kg[:n] + ki * conv(kg, kc) + km[:n]   # A e = rhs with A = 1 + kg * (kp + ki kc) + km
+    A = kp * kg[:n] + ki * conv(kg, kc)   # A e = rhs with A = 1 + kg * (kp + ki kc) + km
+    if km is not None:
+        A = A + km[:n]
     A[0] += 1.0
-    rhs = r - dout - conv(kg, d + ki * e0 * cc) - cg[:n] * (u0 + d[0]) - cm[:n] * e0
+    rhs = r - dout - conv(kg, d + ki * e0 * cc) - cg[:n] * (u0 + d[0])
+    if km is not None:
+        rhs = rhs - cm[:n] * e0
     e = conv(series_inverse(A, n, direct=True), rhs)
     u = kp * e + ki * (conv(kc, e) + cc[:n] * e[0])
-    y = conv(kg, u + d) + cg[:n] * (u[0] + d[0]) + conv(km, e) + cm[:n] * e[0] + dout
-    return y, u, e
+    y = conv(kg, u + d) + cg[:n] * (u[0] + d[0])
+    if km is not None:
+        y = y + conv(km, e) + cm[:n] * e[0]
+    return y + dout, u, e
