@@ -33,17 +33,17 @@ def _blas_threads() -> list[int]:
 
 @pytest.fixture
 def seen(monkeypatch):
-    """The BLAS thread counts seen inside the analysis (recorded at each stability test)."""
+    """The BLAS thread counts seen inside the analysis (recorded at each stability verdict: the exact test's, and
+    the search's through 1 + L)."""
     import autotune.evaluation as ev
 
     out = []
-    inner = ev.closed_loop_stability
+    for name in ("closed_loop_stability", "nyquist_verdict"):
+        def spy(*a, _inner=getattr(ev, name), **k):
+            out.append(_blas_threads())
+            return _inner(*a, **k)
 
-    def spy(*a, **k):
-        out.append(_blas_threads())
-        return inner(*a, **k)
-
-    monkeypatch.setattr(ev, "closed_loop_stability", spy)
+        monkeypatch.setattr(ev, name, spy)
     return out
 
 
@@ -83,6 +83,7 @@ def test_setting_restored_after_an_error(monkeypatch):
         raise RuntimeError("inside")
 
     monkeypatch.setattr(ev, "closed_loop_stability", boom)
+    monkeypatch.setattr(ev, "nyquist_verdict", boom)
     p = load_problem_dict(PROBLEM)
     with threadpoolctl.threadpool_limits(2, user_api="blas"):
         before = _blas_threads()
