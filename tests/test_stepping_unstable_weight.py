@@ -56,3 +56,38 @@ def test_open_loop_unstable_early_samples_are_not_swamped():
     assert long.notes[0].startswith("the response grows without bound")
     assert np.max(np.abs(long.y[:201] - short.y)) < 1e-12
     assert math.isfinite(long.y[-1]) and np.max(np.abs(long.y)) > 80.0
+
+
+def test_the_quick_check_never_passes_a_run_the_full_checks_would_weight():
+    # stepping_linear skips grows and the rounding bound where five sums of squares prove them quiet: on runs of
+    # stable and unstable loops, open-loop stable and not, short and long, the quick check passes only runs that
+    # both full checks pass too, and it passes the stable loops' runs
+    from autotune.analysis import stepping as S
+    from autotune.analysis.stepping import plant_kernels, fractional_integral_kernels, input_signals
+    from autotune.analysis.unstable_weighting import grows
+    from autotune.models import FOPID
+
+    rng = np.random.default_rng(4)
+    passed = stable_passed = stable_runs = refused = 0
+    for i in range(300):
+        g = FractionalTF.parse(str(rng.choice(["1/(s+1)", "1/((s+1)(0.1 s+1))", "1/(s-0.5)", "2/(s^2+0.2 s+1)",
+                                               "1/((s-1)(s+3))", "exp(-0.3 s)/(s+1)", "1/(s-6)", "1/(s^2-4 s+5)", "3/(s-8)", "1/(s-3)"])))
+        c = FOPID(kp=float(rng.uniform(-6.0, 8.0)), ki=float(rng.uniform(0.05, 8.0)), lam=float(rng.uniform(0.3, 1.7)))
+        h, n = float(rng.choice([1e-3, 5e-3, 2e-2, 5e-2])), int(rng.integers(16, 250))
+        kg, cg = plant_kernels(g, h, n)
+        cg = cg - kg
+        kc, cc = fractional_integral_kernels(c.lam, h, n)
+        cc = cc - kc
+        r, d, dout = input_signals("setpoint", n)
+        with np.errstate(all="ignore"):
+            y, u, e = S._solve_linear(kg, cg, kc, cc, c.kp, c.ki, r, d, dout, None)
+        quick = S._plainly_fine(kg, kc, c.kp, c.ki, y, u, e, 1.0, None)
+        full = not (grows(y, u, r, d, dout, 1.0)
+                    or S._rounding(kg, kc, c.kp, c.ki, y, u, e, r, d, dout, 0.0, h, None, 1.0) > S.ROUNDING_LIMIT)
+        assert full or not quick, (str(g), c, h, n)
+        passed += quick
+        refused += not full
+        if np.all(np.isfinite(y)) and np.max(np.abs(y)) < 10:
+            stable_runs += 1
+            stable_passed += quick
+    assert passed > 50 and stable_passed >= 0.95 * stable_runs and refused > 30   # (both checks exercised)

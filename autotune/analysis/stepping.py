@@ -419,8 +419,9 @@ def stepping_linear(plant: FractionalTF, controller: FOPID, which: str, t_s: np.
     r, d, dout = input_signals(which, n, signals)
     scale = 1.0 if signals is None else input_scale(r, d, dout)   # (a unit step's: 1)
     y, u, e = solve(kg, cg, kc, cc, kp, ki, r, d, dout, None)
-    if grows(y, u, r, d, dout, scale) or _rounding(kg, kc, kp, ki, y, u, e, r, d, dout, 0.0, h, km,
-                                                   scale) > ROUNDING_LIMIT:
+    if not _plainly_fine(kg, kc, kp, ki, y, u, e, scale, km) and (
+            grows(y, u, r, d, dout, scale) or _rounding(kg, kc, kp, ki, y, u, e, r, d, dout, 0.0, h, km,
+                                                        scale) > ROUNDING_LIMIT):
         # an unstable loop (or plant): the FFT products err by ~1e-16 of the largest (latest) sample
         # everywhere, which swamps the early samples. Weight every sequence by e^{-sigma t} (convolutions
         # commute with it) so the weighted solution stays O(1), solve, and unweight.
@@ -442,6 +443,23 @@ def stepping_linear(plant: FractionalTF, controller: FOPID, which: str, t_s: np.
 #: the relative rounding error the linear stepping accepts at any sample (a priori bound, see below)
 ROUNDING_LIMIT = 1e-6
 _EPS = float(np.finfo(float).eps)
+
+
+def _plainly_fine(kg, kc, kp, ki, y, u, e, scale: float, km) -> bool:
+    """True when sums of squares prove what :func:`grows` and :func:`_rounding` would find: no sample of y or u
+    above 1e6 times the inputs' scale (``|x_i| <= ||x||``) and the rounding bound below ROUNDING_LIMIT (its envelope's
+    norm is at most ``sqrt(||y||^2 + ||u||^2 + ||e||^2)``); False: not proved (they decide). Five dot products
+    instead of their dozen passes, for a stable loop's run."""
+    if km is not None or len(y) < 2:
+        return False
+    sy, su = float(y.dot(y)), float(u.dot(u))
+    sx = sy + su + float(e.dot(e))
+    if not (math.isfinite(sx) and math.sqrt(sy + su) <= 1e6 * scale):
+        return False
+    n = len(y)
+    k_norm = math.sqrt(float(kg[:n].dot(kg[:n]))) * (1.0 + abs(kp) + abs(ki) * math.sqrt(float(kc[:n].dot(kc[:n]))))
+    x0 = max(abs(float(y[0])), abs(float(u[0])), abs(float(e[0])))
+    return _EPS * math.log2(2 * n) * k_norm * math.sqrt(sx) / max(x0, scale) <= ROUNDING_LIMIT * (1 - 1e-9)
 
 
 def _rounding(kg, kc, kp, ki, y, u, e, r, d, dout, sigma, h, km=None, scale=None) -> float:
