@@ -151,8 +151,7 @@ def _tail_slope(g, x_edge: float, side: float, which: str, slope_tol: float = 1e
 def tail_slopes(g, x_lo_edge: float, x_hi_edge: float, which: str, slope_tol: float = 1e-7,
                 probe=None) -> tuple[tuple[float, float], tuple[float, float]]:
     """:func:`_tail_slope` at both ends of a band, ``((x_lo, k_lo), (x_hi, k_hi))``, the candidate points of both
-    in one evaluation of g (the same points and values: the same result); ``probe`` (default g) evaluates g there
-    (the search's ISE and tail bound share one plant response at the candidates)."""
+    in one evaluation of g, or of ``probe`` (the search's ISE and tail bound share one plant response there)."""
     lo, hi = _slope_candidates(x_lo_edge, -1.0), _slope_candidates(x_hi_edge, +1.0)
     vals = (probe or g)(np.concatenate([lo.ravel(), hi.ravel()]))
     v_lo, v_hi = vals[: lo.size].reshape(lo.shape), vals[lo.size:].reshape(hi.shape)
@@ -581,10 +580,10 @@ def metric_step_s(plant: FractionalTF, controller: FOPID, horizon_s: float, dt_s
     n = math.ceil(horizon_s / h * (1 - 1e-12))
     cap = MAX_METRIC_STEPS if plant.is_integer_order else MAX_METRIC_STEPS_FO
     if n > cap:
-        w_fast = fastest_mode_rad_s(plant, controller)
         raise AnalysisError(
-            f"the loop's fastest closed-loop mode (~{w_fast:.3g} rad/s) needs {n:.3g} steps of {h:.3g} s over the "
-            f"metrics' horizon {horizon_s:g} s; the limit is {cap:.3g} steps: shorten the horizon")
+            f"the loop's fastest closed-loop mode (~{fastest_mode_rad_s(plant, controller):.3g} rad/s) needs "
+            f"{n:.3g} steps of {h:.3g} s over the metrics' horizon {horizon_s:g} s; the limit is {cap:.3g} steps: "
+            "shorten the horizon")
     return horizon_s / n
 
 
