@@ -21,7 +21,6 @@ which ``k L`` is stable (:func:`stable_gain_ranges`) is said in ``notes`` too.
 
 from __future__ import annotations
 
-import cmath
 import math
 from dataclasses import dataclass, field
 from types import SimpleNamespace
@@ -31,6 +30,7 @@ from autotune.analysis.lazy_scipy import minimize_scalar   # scipy.optimize on f
 
 from autotune.analysis.expsum import LOG_W_MAX, positive_log_roots
 from autotune.analysis.few_terms import response_at_few
+from autotune.analysis.gain_polish import polished_gain_crossings
 from autotune.analysis.frequency import analysis_band, cross_parts, log_grid, ratio_stationary_points
 from autotune.analysis.frequency import vanishes_within_rounding
 from autotune.analysis.frequency import cell_note, needs_cells
@@ -40,7 +40,7 @@ from autotune.analysis.delay_margins import refine_sign_changes
 from autotune.analysis.gain_ranges import format_ranges, gain_ranges, stable_or_undecided
 from autotune.analysis.axis_factors import cancel_common_axis_factors, deflate_axis_roots
 from autotune.analysis.notes import format_w
-from autotune.analysis.axis_zeros import AXIS_TOL, axis_roots, relative_abs_at_log, term_magnitudes
+from autotune.analysis.axis_zeros import AXIS_TOL, axis_roots, relative_abs_at_log
 from autotune.analysis.threads import blas_single_threaded
 from autotune.errors import AnalysisError, ModelError
 from autotune.models.fractional_tf import FractionalTF
@@ -143,7 +143,7 @@ def gain_crossovers(n0: QuasiPolynomial, d0: QuasiPolynomial, notes: list[str] |
     if needs_cells(n0, d0, what="gain crossovers"):  # high degree: |D0(jw)|^2 multiplied out is ill-conditioned
         if notes is not None:
             notes.append(cell_note(n0, d0))
-        return _representable(_polished(gain_crossings_log(cell_coefs(n0), cell_coefs(d0)), n0, d0),
+        return _representable(polished_gain_crossings(gain_crossings_log(cell_coefs(n0), cell_coefs(d0)), n0, d0),
                               "gain crossover(s)", notes if notes is not None else [])
     # divide both by the geometric mean of their largest coefficients: |N0|^2 and |D0|^2 are built
     # from squared coefficients, which underflow for a tiny gain (1e-200) and lose every crossover
@@ -152,56 +152,8 @@ def gain_crossovers(n0: QuasiPolynomial, d0: QuasiPolynomial, notes: list[str] |
     ns, ds = (SimpleNamespace(terms=tuple(Term(t.coef / c, t.order, t.delay_s) for t in x.terms)) for x in (n0, d0))
     (an, pn), _ = cross_parts(ns, ns)
     (ad, pd), _ = cross_parts(ds, ds)
-    x = _polished(positive_log_roots(an + [-c for c in ad], pn + pd), n0, d0)
+    x = polished_gain_crossings(positive_log_roots(an + [-c for c in ad], pn + pd), n0, d0)
     return _representable(x, "gain crossover(s)", notes if notes is not None else [])
-
-
-def _polished(x: np.ndarray, n0: QuasiPolynomial, d0: QuasiPolynomial, steps: int = 16) -> np.ndarray:
-    """The roots ``x = log w`` of ``|N0|^2 - |D0|^2`` refined by Newton steps on ``h = log|N0(jw)| - log|D0(jw)|``
-    evaluated directly, and only those kept where h then vanishes to what that evaluation resolves.
-
-    The squared, multiplied-out form cancels where |N0| and |D0| are both small: beside a zero on the axis with a
-    pole 2e-5 from it ((s^2 + 4)/(s^2 - 2e-5 s + 4.0000000001) under 2 + 1/s) its roots were 1.2e-11 off in w
-    (|L| = 1 + 3.4e-6 there), 70 % of the distance to the zero off at 1e-7, and a spurious pair stood at w0 where
-    |L| <= 0.5 throughout (no crossing at all). A step is taken while |h| is above a thousandth of what the
-    evaluation resolves (a certified cell root at high degree is not moved by the rounding of the multiplied-out
-    sums), while it shrinks |h| and stays within 1e-6 of the root (bounded: ``steps``); a root is kept when
-    ``|h| <= 1e-10 + 64 u (cond N0 + cond D0)`` there (``cond``: the term magnitudes over the value, the
-    evaluation's own rounding)."""
-    kept = []
-    for xi in np.asarray(x, dtype=float):
-        if not abs(xi) < 345.0:   # w outside (1e-150, 1e150): left as isolated (math.exp overflows past 709)
-            kept.append(xi)
-            continue
-        best, h_best, tol, cur = xi, None, math.inf, xi
-        for _ in range(steps):
-            w = math.exp(cur)
-            with np.errstate(all="ignore"):
-                n, d = complex(n0.at_jw(np.array([w]))[0]), complex(d0.at_jw(np.array([w]))[0])
-            if n == 0 or d == 0:  # L = 0 or inf there: no crossing (a root the squared form shares with N0 or D0)
-                h_best, tol = math.inf, 0.0
-                break
-            if not (cmath.isfinite(n) and cmath.isfinite(d)):
-                break
-            h = math.log(abs(n)) - math.log(abs(d))
-            if h_best is not None and not abs(h) < abs(h_best):
-                break
-            cond = term_magnitudes(n0, w) / abs(n) + term_magnitudes(d0, w) / abs(d)
-            best, h_best, tol = cur, h, 1e-10 + 64 * 2.0**-53 * cond
-            if abs(h) <= 1e-3 * tol:  # resolved: no step (the derivatives are not needed)
-                break
-            with np.errstate(all="ignore"):
-                nw, dw = complex(n0.at_jw_dw(np.array([w]))[0]), complex(d0.at_jw_dw(np.array([w]))[0])
-            slope = w * ((nw / n) - (dw / d)).real
-            if slope == 0 or not math.isfinite(slope):  # no slope to follow
-                break
-            nxt = cur - h / slope
-            if not abs(nxt - xi) <= 1e-6:
-                break
-            cur = nxt
-        if h_best is None or abs(h_best) <= tol:
-            kept.append(best)
-    return np.array(kept, dtype=float)
 
 
 def axis_singularities(n0: QuasiPolynomial, d0: QuasiPolynomial, notes: list[str] | None = None):
