@@ -27,6 +27,14 @@ def test_one_tuning_speed_process_runs_and_finds_the_seed_optima():
     for t in res["tunes"]:
         assert t["feasible"], t
         assert abs(t["ise"] / best[t["family"]] - 1) < 1e-5, t
+    # the per-evaluation rows, the same-process peer baseline and the target line are measured and written
+    from benchmarks.tuning_speed import TARGET_EVAL_MS, table
+
+    pm = res["per_metric_ms"]
+    assert pm["peer_eval"] > 2 * pm["search_eval"] > 0 and pm["search_verdict"] > 0, pm
+    text = table([res], 1.0)
+    assert f"target <= {TARGET_EVAL_MS:g} ms:" in text and "the search's route" in text, text
+    assert "peer workflow: one evaluation" in text and "as much" in text, text
 
 
 def test_the_startup_probe_runs_and_loads_no_scipy(monkeypatch):
