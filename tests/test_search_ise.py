@@ -29,7 +29,7 @@ from tests.strategies import LoopCase, loop_cases
 
 #: the two start their power-law tails from different bands (the search: the plant's, the controller's and Q's
 #: breaks; the certificate: the error numerator's and Q's), and a tail is taken as a power law once its slope is
-#: constant to 1e-7 (metrics._tail_slope): a slow FO tail whose slope still drifts there (1/(s^1.5 + 2 s^0.0625
+#: constant to 1e-7 (power_tails.tail_slope): a slow FO tail whose slope still drifts there (1/(s^1.5 + 2 s^0.0625
 #: + 1) under 1 + 1/s^0.53125, load: slope 0.0625 - 5e-9 at x = -38, the tail 47 % of the ISE) puts the two
 #: 9e-9 apart (mpmath: the certificate's is the closer, 2e-11). Elsewhere they agree to ~1e-15.
 TOL = 1e-7

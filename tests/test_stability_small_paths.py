@@ -47,6 +47,7 @@ def test_small_paths_give_the_same_verdict_and_margins(monkeypatch, c, text):
     monkeypatch.setattr(few_terms, "SMALL_RESPONSE", 0)
     AZ._axis_roots.cache_clear()  # the axis-root candidates checked again, by the broadcast
     AZ._axis_roots_of.cache_clear()
+    AZ._SHIFTED.clear()
     v2, m2 = S._closed_loop_stability.__wrapped__(L), M.margins(L)
     assert (v.stable, v.rhp_poles, v.axis_poles) == (v2.stable, v2.rhp_poles, v2.axis_poles)
     for k in ("gm_abs", "pm_deg", "ms", "delay_margin_s"):

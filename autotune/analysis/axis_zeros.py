@@ -38,9 +38,19 @@ def _axis_roots_of(q: QuasiPolynomial, tol: float) -> tuple[float, ...]:
         raise ModelError("axis_roots: the quasi-polynomial is identically zero")
     if q.has_delay:
         raise AnalysisError("axis_roots needs a delay-free quasi-polynomial")
-    if q.lowest_order > 0:  # (jw)^a has no zero at w > 0: Q / s^a has the same ones, and the same content for
-        q = q.shift(order=-q.lowest_order)  # every lam of a loop's s^lam D
+    a = q.lowest_order
+    if a > 0:  # (jw)^a has no zero at w > 0: Q / s^a has the same ones, and the same content for every lam of a
+        key = (tuple((t.coef, t.order - a) for t in q.terms), tol)   # loop's s^lam D (its shift, by content)
+        hit = _SHIFTED.get(key)
+        if hit is None:
+            hit = _SHIFTED[key] = _axis_roots(q.shift(order=-a), tol)
+            if len(_SHIFTED) > 256:
+                _SHIFTED.clear()
+        return hit
     return _axis_roots(q, tol)
+
+
+_SHIFTED: dict = {}
 
 
 @functools.lru_cache(maxsize=512)

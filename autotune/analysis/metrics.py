@@ -17,6 +17,7 @@ import numpy as np
 from autotune.analysis.lazy_scipy import integration_warning, quad   # scipy.integrate on first use
 
 from autotune.analysis.frequency import analysis_band
+from autotune.analysis.power_tails import tail_slope
 from autotune.analysis.step_bound import resolves_without_grid
 from autotune.errors import AccuracyWarning, AnalysisError
 from autotune.analysis.timeresp import (GROWTH_NOTE, STEP_LIMIT, UNSTABLE_NOTE, TimeResponse, _signals, check_steps,
@@ -71,8 +72,8 @@ def ise_parseval(plant: FractionalTF, controller: FOPID, which: str = "setpoint"
         raise AnalysisError(f"ISE ({which}) by Parseval: the loop has a corner frequency near "
                             f"{lo if lo <= 1e-250 else hi:.3g} rad/s, outside the range double precision can integrate")
     # power-law slopes of the integrand at both ends (log-log), from two points a decade apart
-    x_lo, k_lo = _tail_slope(g, math.log(lo), -1.0, which)
-    x_hi, k_hi = _tail_slope(g, math.log(hi), +1.0, which)
+    x_lo, k_lo = tail_slope(g, math.log(lo), -1.0, which)
+    x_hi, k_hi = tail_slope(g, math.log(hi), +1.0, which)
     if k_lo <= 1e-9 or k_hi >= -1e-9:
         return math.inf
     tails = g(x_lo) / k_lo - g(x_hi) / k_hi
@@ -135,75 +136,6 @@ def _shared_power_integrand(num: QuasiPolynomial, q: QuasiPolynomial):
             return np.abs(e) ** 2 * w
 
     return g
-
-
-def _tail_slope(g, x_edge: float, side: float, which: str, slope_tol: float = 1e-7) -> tuple[float, float]:
-    """``(x, k)``: a point beyond the band edge (``side`` -1 low, +1 high) and the log-log slope of g there.
-
-    Ten e-folds beyond the edge when the integrand is representable there; closer (down to the
-    edge) when it over/underflows, provided the slope is the same over the last two decades
-    (a power law); otherwise an AnalysisError, never a log of 0 or a NaN slope.
-    """
-    xs = _slope_candidates(x_edge, side)
-    return _picked_slope(g, xs, g(xs.ravel()).reshape(xs.shape), x_edge, side, which, slope_tol)
-
-
-def tail_slopes(g, x_lo_edge: float, x_hi_edge: float, which: str, slope_tol: float = 1e-7,
-                probe=None) -> tuple[tuple[float, float], tuple[float, float]]:
-    """:func:`_tail_slope` at both ends of a band, ``((x_lo, k_lo), (x_hi, k_hi))``, the candidate points of both
-    in one evaluation of g, or of ``probe`` (the search's ISE and tail bound share one plant response there)."""
-    lo, hi = _slope_candidates(x_lo_edge, -1.0), _slope_candidates(x_hi_edge, +1.0)
-    vals = (probe or g)(np.concatenate([lo.ravel(), hi.ravel()]))
-    v_lo, v_hi = vals[: lo.size].reshape(lo.shape), vals[lo.size:].reshape(hi.shape)
-    return (_picked_slope(g, lo, v_lo, x_lo_edge, -1.0, which, slope_tol),
-            _picked_slope(g, hi, v_hi, x_hi_edge, +1.0, which, slope_tol))
-
-
-def _slope_candidates(x_edge: float, side: float) -> np.ndarray:
-    """The points :func:`_tail_slope` looks at first: rows ``(x, x - 1 decade, x - 2 decades)`` (inwards) at
-    ``x = x_edge + side e``, e = 10 e-folds and its doublings while inside w = 1e+-280."""
-    # fractional orders make the tail a sum of power laws whose ratio decays only like w^delta (delta may
-    # be small): go further out (at most to w = 1e+-280, a bounded number of doublings) until the slope is
-    # constant over the last two decades, so the analytic tail is a pure power law to ~1e-7 of itself.
-    # Every candidate point (at most 7 doublings x 3 points) in one vectorised evaluation
-    exts = [10.0]
-    while abs(x_edge + side * 2 * exts[-1]) < 645.0:
-        exts.append(2 * exts[-1])
-    return np.array([[x_edge + side * e, x_edge + side * e - side * 2.3, x_edge + side * e - side * 4.6]
-                     for e in exts])
-
-
-def _picked_slope(g, xs: np.ndarray, vals: np.ndarray, x_edge: float, side: float, which: str,
-                  slope_tol: float) -> tuple[float, float]:
-    """:func:`_tail_slope` from g's values ``vals`` at the candidate points ``xs`` (``slope_tol``: the constancy
-    of the slope over the last two decades, relative)."""
-    def slopes_of(v):
-        v = [float(x) for x in v]
-        if not all(math.isfinite(x) and x > 0 for x in v):
-            return None
-        return (side * (math.log(v[0]) - math.log(v[1])) / 2.3, side * (math.log(v[1]) - math.log(v[2])) / 2.3)
-
-    far = slopes_of(vals[0])
-    if far is not None:
-        best = (float(xs[0, 0]), far[0])
-        for k in range(1, len(xs)):
-            if not abs(far[0] - far[1]) > slope_tol * max(1.0, abs(far[0])):
-                break
-            nxt = slopes_of(vals[k])
-            if nxt is None:
-                break
-            far, best = nxt, (float(xs[k, 0]), nxt[0])
-        return best
-    for ext in (5.0, 2.5, 1.0, 0.0):
-        x = x_edge + side * ext
-        sl = slopes_of(g(np.array([x, x - side * 2.3, x - side * 4.6])))
-        if sl is None:
-            continue
-        k, k_inner = sl
-        if abs(k - k_inner) <= 1e-3 * max(1.0, abs(k)):
-            return x, k
-    raise AnalysisError(f"ISE ({which}) by Parseval: the error spectrum is not representable in double precision "
-                        f"near w = {math.exp(x_edge):.3g} rad/s (over/underflow), so its tail cannot be bounded")
 
 
 def _split_panels(g, x_lo: float, x_hi: float, rel_tol: float, rounds: int = 50, per_decade: float = 4,

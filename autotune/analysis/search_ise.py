@@ -23,7 +23,8 @@ import math
 
 import numpy as np
 
-from autotune.analysis.metrics import ise_parseval, tail_slopes
+from autotune.analysis.metrics import ise_parseval
+from autotune.analysis.power_tails import tail_slopes
 from autotune.analysis.search_peak import _DECADES, _LN10, decades_integral, loop_band, plant_edges, plant_probe
 from autotune.models.controllers import FOPID
 from autotune.models.fractional_tf import FractionalTF

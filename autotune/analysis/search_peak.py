@@ -18,7 +18,8 @@ import numpy as np
 from autotune.analysis.frequency import analysis_band
 from autotune.analysis.stability import characteristic
 from autotune.analysis.metrics import (_refined_peak, _split_panels, metric_step_s, peak_parts, refine_panels,
-                                       search_peak_abs, tail_slopes)
+                                       search_peak_abs)
+from autotune.analysis.power_tails import tail_slopes
 from autotune.errors import AnalysisError
 from autotune.models.controllers import FOPID, loop
 from autotune.models.fractional_tf import FractionalTF
