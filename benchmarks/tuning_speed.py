@@ -303,9 +303,9 @@ def table(runs: list[dict], total_s: float, starts: list[dict] | None = None) ->
     if all("peer_eval" in x["per_metric_ms"] for x in runs):
         ratios = [x["per_metric_ms"]["peer_eval"] / x["per_metric_ms"]["search_eval"] for x in runs]
         lines[-1] += (f" The peer workflow's (approximate) evaluation of the same designs in the same processes "
-                      f"costs {_med(ratios):.1f}x as much ({min(ratios):.1f}-{max(ratios):.1f}x): a ratio this "
-                      "shared machine's state does not move, as it moves the milliseconds (the same code measured "
-                      "1.3-2.4 ms a search evaluation within an hour).")
+                      f"costs {_med(ratios):.1f}x as much ({min(ratios):.1f}-{max(ratios):.1f}x across the "
+                      "processes). The milliseconds follow this shared machine's state: the same code measured "
+                      "1.3-2.4 ms a search evaluation within one hour of 2026-12-25, at 1-min load averages under 1.5.")
     lines += ["", "## Certificate (`_certify`: exact analysis, reference response of u, certified ISE)", "",
               "| family | median wall ms per certificate | median CPU ms | target (wall) |", "|---|---:|---:|---|"]
     for fam in ("fopi", "pi"):
