@@ -118,7 +118,6 @@ def _second_difference_power(a: float, m: np.ndarray, m_series: int = 64) -> np.
     return out
 
 
-
 @kernel_cache   # the same for every design of a search on one grid (bounded, by content)
 def fractional_integral_kernels(lam: float, h: float, n: int) -> tuple[np.ndarray, np.ndarray]:
     """``(k, kappa0)`` of ``s**-lam`` (lam > 0) on n + 1 samples of step h: h^lam times the step-free sequences of
