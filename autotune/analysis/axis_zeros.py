@@ -40,7 +40,7 @@ def _axis_roots_of(q: QuasiPolynomial, tol: float) -> tuple[float, ...]:
         raise AnalysisError("axis_roots needs a delay-free quasi-polynomial")
     a = q.lowest_order
     if a > 0:  # (jw)^a has no zero at w > 0: Q / s^a has the same ones, and the same content for every lam of a
-        key = (tuple((t.coef, t.order - a) for t in q.terms), tol)   # loop's s^lam D (its shift, by content)
+        key = (q.content_above_lowest(), tol)   # loop's s^lam D (its shift, by content)
         hit = _SHIFTED.get(key)
         if hit is None:
             hit = _SHIFTED[key] = _axis_roots(q.shift(order=-a), tol)

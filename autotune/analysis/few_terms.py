@@ -34,6 +34,16 @@ def value_and_log_slope(terms, x: float) -> tuple[complex, complex]:
     return v, dv
 
 
+def value_and_scale(terms, w: float) -> tuple[complex, float]:
+    """``(P(jw), sum |c| w^a)`` from :func:`unit_terms` of a delay-free P (the broadcast's value to rounding)."""
+    v, mag = 0j, 0.0
+    for c, a, _, unit in terms:
+        p = w**a
+        v += c * p * unit
+        mag += abs(c) * p
+    return v, mag
+
+
 def response_at_few(loop, w: np.ndarray) -> np.ndarray:
     """``loop.freqresp(w)``; at a few points (``w > 0`` finite, at most SMALL_RESPONSE points x terms) in plain
     Python, else (or where a value divides by 0 or overflows) numpy's."""
@@ -54,4 +64,4 @@ def response_at_few(loop, w: np.ndarray) -> np.ndarray:
         return loop.freqresp(w)
 
 
-__all__ = ["SMALL_RESPONSE", "response_at_few", "unit_terms", "value_and_log_slope"]
+__all__ = ["SMALL_RESPONSE", "response_at_few", "unit_terms", "value_and_log_slope", "value_and_scale"]

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from autotune.analysis.few_terms import unit_terms
+from autotune.analysis.few_terms import unit_terms, value_and_scale
 from autotune.models.quasipolynomial import QuasiPolynomial
 
 
@@ -37,7 +37,7 @@ def polished_gain_crossings(x: np.ndarray, n0: QuasiPolynomial, d0: QuasiPolynom
         for _ in range(steps):
             w = math.exp(cur)
             try:   # N0(jw), D0(jw) and their term magnitudes, in plain Python (a point: numpy's cost is the call's)
-                (n, mag_n), (d, mag_d) = (_value_and_scale(t, w) for t in terms)
+                (n, mag_n), (d, mag_d) = (value_and_scale(t, w) for t in terms)
             except OverflowError:
                 break
             if n == 0 or d == 0:  # L = 0 or inf there: no crossing (a root the squared form shares with N0 or D0)
@@ -64,16 +64,6 @@ def polished_gain_crossings(x: np.ndarray, n0: QuasiPolynomial, d0: QuasiPolynom
         if h_best is None or abs(h_best) <= tol:
             kept.append(best)
     return np.array(kept, dtype=float)
-
-
-def _value_and_scale(terms, w: float) -> tuple[complex, float]:
-    """``(P(jw), sum |c| w^a)`` from :func:`unit_terms` of a delay-free P (the broadcast's value to rounding)."""
-    v, mag = 0j, 0.0
-    for c, a, _, unit in terms:
-        p = w**a
-        v += c * p * unit
-        mag += abs(c) * p
-    return v, mag
 
 
 __all__ = ["polished_gain_crossings"]

@@ -89,10 +89,9 @@ def _plant_increment(d: QuasiPolynomial) -> float | None:
     """``Delta arg D(jw)`` over ``0+ -> inf`` (:func:`arg_increment` of ``D / s^a``, a its lowest order: the same
     increment, the same for every lam of a loop's ``s^lam D_G``); None with a root on the axis. Memoised by the terms'
     coefficients and orders above the lowest (bounded)."""
-    a = d.lowest_order
-    key = tuple((t.coef, t.order - a) for t in d.terms)
+    key = d.content_above_lowest()
     if key not in _INCREMENTS:
-        delta, on_axis = arg_increment(d.shift(order=-a))
+        delta, on_axis = arg_increment(d.shift(order=-d.lowest_order))
         if len(_INCREMENTS) >= 64:
             _INCREMENTS.clear()
         _INCREMENTS[key] = None if on_axis else delta

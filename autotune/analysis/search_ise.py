@@ -92,30 +92,10 @@ def _integrand(plant: FractionalTF, controller: FOPID, which: str):
             top = gg if load else 1.0
             return np.abs(top / (1.0 + loop)) ** 2 / w
 
-    def g(x):
-        return spectrum(*_plant_at(plant, np.asarray(x, dtype=float)))
+    def g(x):   # (memoised by the points: a search refines the same decade, the loop's resonance, each time)
+        return spectrum(*plant_probe(plant, np.asarray(x, dtype=float))[:2])
 
     return spectrum, g
-
-
-_RESPONSES: dict = {}
-#: plant responses kept by :func:`_plant_at` (48 points each, a refined decade's quarters: ~1 KB)
-_MAX_RESPONSES = 64
-
-
-def _plant_at(plant: FractionalTF, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(w, G(jw))`` at ``w = e^x``, memoised by the points (bounded): a search refines the same decade of the
-    band (the loop's resonance) at nearly every evaluation, at the same nodes."""
-    key = (plant, x.tobytes())
-    out = _RESPONSES.get(key)
-    if out is None:
-        w = np.exp(x)
-        with np.errstate(all="ignore"):
-            out = (w, plant.num.at_jw(w) / plant.den.at_jw(w))
-        if len(_RESPONSES) >= _MAX_RESPONSES:
-            _RESPONSES.clear()
-        _RESPONSES[key] = out
-    return out
 
 
 @functools.lru_cache(maxsize=32)   # by content: FractionalTF is hashable by value

@@ -277,18 +277,22 @@ def _plant_jw(plant: FractionalTF, w: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 
 _PROBES: dict = {}
+#: plant responses kept by :func:`plant_probe` (a band's tail candidates, a refined decade's 48 nodes: ~1 KB each)
+MAX_PROBES = 64
 
 
 def plant_probe(plant: FractionalTF, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(w, G(jw), dG/dw)`` at ``w = e^x``: :func:`_plant_jw`, memoised for the last few ``x`` (the search's ISE
-    and tail bound probe one design's band ends at the same points; ``G`` is bit for bit ``num.at_jw / den.at_jw``,
-    as the ISE's own integrand forms it: the broadcast of :meth:`QuasiPolynomial.at_jw_and_dw` is at_jw's)."""
+    """``(w, G(jw), dG/dw)`` at ``w = e^x``: :func:`_plant_jw`, memoised by the points (bounded): the search's ISE
+    and tail bound probe one design's band ends at the same points, and a search refines the same decade of the
+    ISE's band (the loop's resonance) at nearly every evaluation, at the same nodes. ``G`` is bit for bit
+    ``num.at_jw / den.at_jw``, as the ISE's integrand forms it (the broadcast of
+    :meth:`QuasiPolynomial.at_jw_and_dw` is at_jw's)."""
     key = (plant, x.tobytes())
     out = _PROBES.get(key)
     if out is None:
         w = np.exp(x)
         out = (w, *_plant_jw(plant, w))
-        if len(_PROBES) >= 4:
+        if len(_PROBES) >= MAX_PROBES:
             _PROBES.clear()
         _PROBES[key] = out
     return out

@@ -456,9 +456,14 @@ def _plainly_fine(kg, kc, kp, ki, y, u, e, scale: float, km) -> bool:
     if not (math.isfinite(sx) and math.sqrt(sy + su) <= 1e6 * scale):
         return False
     n = len(y)
-    k_norm = math.sqrt(float(kg[:n].dot(kg[:n]))) * (1.0 + abs(kp) + abs(ki) * math.sqrt(float(kc[:n].dot(kc[:n]))))
     x0 = max(abs(float(y[0])), abs(float(u[0])), abs(float(e[0])))
-    return _EPS * math.log2(2 * n) * k_norm * math.sqrt(sx) / max(x0, scale) <= ROUNDING_LIMIT * (1 - 1e-9)
+    bound = _EPS * math.log2(2 * n) * _kernel_norm(kg[:n], kc[:n], kp, ki) * math.sqrt(sx) / max(x0, scale)
+    return bound <= ROUNDING_LIMIT * (1 - 1e-9)
+
+
+def _kernel_norm(kg, kc, kp, ki) -> float:
+    """``|kg|_2 (1 + |Kp| + |Ki| |kc|_2)``: the loop's kernels in :func:`_rounding`'s bound."""
+    return float(np.linalg.norm(kg)) * (1.0 + abs(kp) + abs(ki) * float(np.linalg.norm(kc)))
 
 
 def _rounding(kg, kc, kp, ki, y, u, e, r, d, dout, sigma, h, km=None, scale=None) -> float:
@@ -480,13 +485,12 @@ def _rounding(kg, kc, kp, ki, y, u, e, r, d, dout, sigma, h, km=None, scale=None
         c = _EPS * math.log2(2 * n)
         km = np.zeros(n) if km is None else km[:n]
         if sigma == 0.0:   # unweighted (the common, stable case): the bound is one number over the smallest envelope
-            k_norm = float(np.linalg.norm(kg)) * (1.0 + abs(kp) + abs(ki) * float(np.linalg.norm(kc)))
+            k_norm = _kernel_norm(kg, kc, kp, ki)
             if km.any():   # (+ 0.0 for none: the same number)
                 k_norm += float(np.linalg.norm(km))
             return c * k_norm * float(np.linalg.norm(x)) / max(float(x[0]), scale)
         w = np.exp(-sigma * np.arange(n) * h)
-        k_norm = (float(np.linalg.norm(kg * w)) * (1.0 + abs(kp) + abs(ki) * float(np.linalg.norm(kc * w)))
-                  + float(np.linalg.norm(km * w)))
+        k_norm = _kernel_norm(kg * w, kc * w, kp, ki) + float(np.linalg.norm(km * w))
         bound = c * k_norm * float(np.linalg.norm(x * w)) / w
         rel = bound / np.maximum(np.maximum.accumulate(x), scale)   # against the envelope so far
     return float(np.max(rel))

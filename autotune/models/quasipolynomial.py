@@ -285,6 +285,12 @@ class QuasiPolynomial:
             return self   # immutable: the same terms
         return QuasiPolynomial.from_terms((t.coef, t.order + order, t.delay_s + delay_s) for t in self.terms)
 
+    def content_above_lowest(self) -> tuple:
+        """``((coef, order - lowest order, delay), ...)``: equal for Q and ``s^k Q`` (a memo key for what a factor
+        ``s^k`` does not change, found without building the shifted quasi-polynomial)."""
+        a = self.lowest_order
+        return tuple((t.coef, t.order - a, t.delay_s) for t in self.terms)
+
     def without_delay(self) -> "QuasiPolynomial":
         """The same terms with every delay set to zero (terms may merge)."""
         if not self.has_delay:
